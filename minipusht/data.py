@@ -1,0 +1,223 @@
+"""Demonstrations: collection with the scripted expert, compressed storage, checked loading.
+
+A dataset is one ``.npz`` file (numpy's compressed archive) holding
+
+    states        (T, 5) float64  env state observation before each action
+    actions       (T, 2) float64  the expert's action (PD target) at each step
+    coverage      (T,)   float64  coverage after each step
+    episode_ends  (E,)   int64    cumulative step counts: episode e is rows [ends[e-1], ends[e])
+    reset_seeds   (E,)   int64    the ``env.reset(seed=...)`` value of each episode
+    meta          ()     str      JSON: style, seed, attempts, expert config, env id
+    sha256        ()     str      digest of all the arrays above (``content_digest``)
+
+``load`` recomputes the digest and raises ``ValueError`` if it differs (a changed array, a
+truncated file). Only successful episodes are kept; the same (style, seed, episodes) always
+regenerates identical arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from minipusht import ENV_ID
+from minipusht.expert import STYLES, Expert, ExpertConfig, run_episode
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+ARRAY_KEYS = ("states", "actions", "coverage", "episode_ends", "reset_seeds", "meta")
+# Tags that keep the seed streams of data collection and evaluation apart.
+DATA_STREAM, EXPERT_STREAM, EVAL_STREAM = 0, 1, 2
+
+
+def stream_seed(stream: int, seed: int, index: int) -> int:
+    """A 31-bit seed for item ``index`` of a named stream (data resets, expert, evaluation)."""
+    return int(np.random.SeedSequence([stream, seed, index]).generate_state(1)[0] >> 1)
+
+
+@dataclass
+class Dataset:
+    """Demonstrations in memory; see the module docstring for the arrays."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    coverage: np.ndarray
+    episode_ends: np.ndarray
+    reset_seeds: np.ndarray
+    meta: dict
+    sha256: str = ""
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episode_ends)
+
+    def episodes(self):
+        """Yield (states (T_e, 5), actions (T_e, 2)) per episode."""
+        start = 0
+        for end in self.episode_ends:
+            yield self.states[start:end], self.actions[start:end]
+            start = int(end)
+
+
+def _arrays(ds: Dataset) -> dict[str, np.ndarray]:
+    return {
+        "states": np.ascontiguousarray(ds.states, dtype=np.float64),
+        "actions": np.ascontiguousarray(ds.actions, dtype=np.float64),
+        "coverage": np.ascontiguousarray(ds.coverage, dtype=np.float64),
+        "episode_ends": np.ascontiguousarray(ds.episode_ends, dtype=np.int64),
+        "reset_seeds": np.ascontiguousarray(ds.reset_seeds, dtype=np.int64),
+        "meta": np.array(json.dumps(ds.meta, sort_keys=True)),
+    }
+
+
+def content_digest(arrays: dict[str, np.ndarray]) -> str:
+    """sha256 over each array's name, dtype, shape and bytes, in ``ARRAY_KEYS`` order."""
+    h = hashlib.sha256()
+    for key in ARRAY_KEYS:
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save(ds: Dataset, path: str | Path) -> str:
+    """Write ``ds`` compressed to ``path``; returns the content digest stored with it."""
+    arrays = _arrays(ds)
+    digest = content_digest(arrays)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, sha256=np.array(digest), **arrays)
+    path.write_bytes(buffer.getvalue())
+    ds.sha256 = digest
+    return digest
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A dataset path: an existing file, or a shipped dataset's name (``deterministic``...)."""
+    path = Path(name_or_path)
+    if path.suffix == ".npz" or path.exists():
+        return path
+    shipped = sorted(p.stem for p in DATA_DIR.glob("*.npz"))
+    candidate = DATA_DIR / f"{name_or_path}.npz"
+    if not candidate.exists():
+        raise FileNotFoundError(f"no dataset {name_or_path!r}; shipped: {', '.join(shipped)}")
+    return candidate
+
+
+def load(name_or_path: str | Path) -> Dataset:
+    """Load and verify a dataset (``ValueError`` if the stored checksum does not match)."""
+    path = resolve(name_or_path)
+    with np.load(path, allow_pickle=False) as f:
+        arrays = {key: f[key] for key in ARRAY_KEYS}
+        stored = str(f["sha256"])
+    digest = content_digest(arrays)
+    if digest != stored:
+        raise ValueError(f"{path}: checksum mismatch (stored {stored[:12]}, data {digest[:12]})")
+    return Dataset(
+        states=arrays["states"],
+        actions=arrays["actions"],
+        coverage=arrays["coverage"],
+        episode_ends=arrays["episode_ends"],
+        reset_seeds=arrays["reset_seeds"],
+        meta=json.loads(str(arrays["meta"])),
+        sha256=digest,
+    )
+
+
+def collect(
+    style: str,
+    episodes: int,
+    seed: int,
+    *,
+    max_attempts: int | None = None,
+    config: ExpertConfig | None = None,
+    progress: bool = True,
+) -> Dataset:
+    """Roll out the expert until ``episodes`` successful demonstrations are gathered.
+
+    Attempt ``i`` resets the env with ``stream_seed(DATA_STREAM, seed, i)`` and seeds the
+    expert with ``stream_seed(EXPERT_STREAM, seed, i)``; failed attempts are dropped.
+    Raises ``RuntimeError`` if ``max_attempts`` (default ``2 * episodes + 10``) run out.
+    """
+    if style not in STYLES:
+        raise ValueError(f"style must be one of {STYLES}, got {style!r}")
+    max_attempts = 2 * episodes + 10 if max_attempts is None else max_attempts
+    env = gym.make(ENV_ID)
+    expert = Expert(style, seed=0, config=config)
+    kept, seeds, attempts = [], [], 0
+    bar = tqdm(total=episodes, desc=f"collect {style}", disable=not progress)
+    while len(kept) < episodes:
+        if attempts >= max_attempts:
+            raise RuntimeError(f"only {len(kept)} successes in {attempts} attempts")
+        reset_seed = stream_seed(DATA_STREAM, seed, attempts)
+        expert.reset(seed=stream_seed(EXPERT_STREAM, seed, attempts))
+        attempts += 1
+        episode = run_episode(env, expert, seed=reset_seed)
+        if episode["success"]:
+            kept.append(episode)
+            seeds.append(reset_seed)
+            bar.update(1)
+        bar.set_postfix(success=f"{len(kept)}/{attempts}")
+    bar.close()
+    env.close()
+    lengths = np.array([ep["steps"] for ep in kept])
+    meta = {
+        "env_id": ENV_ID,
+        "style": style,
+        "seed": seed,
+        "episodes": episodes,
+        "attempts": attempts,
+        "expert_config": asdict(config or ExpertConfig()),
+    }
+    return Dataset(
+        states=np.concatenate([ep["obs"][:-1] for ep in kept]),
+        actions=np.concatenate([ep["actions"] for ep in kept]),
+        coverage=np.concatenate([ep["coverage"] for ep in kept]),
+        episode_ends=np.cumsum(lengths),
+        reset_seeds=np.array(seeds),
+        meta=meta,
+    )
+
+
+def default_name(style: str, seed: int, episodes: int) -> str:
+    return f"{style}_s{seed}_n{episodes}"
+
+
+def eval_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """The reset seeds of evaluation episode 0..episodes-1 (disjoint from the data streams)."""
+    return [stream_seed(EVAL_STREAM, seed, i) for i in range(episodes)]
+
+
+def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: bool = True) -> dict:
+    """The expert's success rate from the evaluation initial states ``eval_reset_seeds(seed)``.
+
+    Returns dict with ``success`` (fraction), ``mean_steps``, ``seconds_per_episode``, and
+    ``failed_seeds`` (reset seeds of the failures).
+    """
+    env = gym.make(ENV_ID)
+    expert = Expert(style, seed=0)
+    successes, steps, failed = 0, [], []
+    start = time.perf_counter()
+    seeds = eval_reset_seeds(seed, episodes)
+    for i, reset_seed in enumerate(tqdm(seeds, desc=f"expert {style}", disable=not progress)):
+        expert.reset(seed=stream_seed(EXPERT_STREAM, seed, i))
+        episode = run_episode(env, expert, seed=reset_seed)
+        successes += episode["success"]
+        steps.append(episode["steps"])
+        if not episode["success"]:
+            failed.append(reset_seed)
+    env.close()
+    return {
+        "success": successes / episodes,
+        "mean_steps": float(np.mean(steps)),
+        "seconds_per_episode": (time.perf_counter() - start) / episodes,
+        "failed_seeds": failed,
+    }
