@@ -1,0 +1,128 @@
+"""The shared conditional network: ``net(obs, x, t) -> (B, *act_shape)``.
+
+Every objective calls the same network with an observation, an action-shaped input ``x`` (noise,
+an interpolant, a first-pass output or zeros) and a time ``t`` in [0, 1]. What the output means
+(a velocity for flow, an action for everything else) is the objective's business.
+
+``ConditionalMLP`` follows the paper's MLP backbone (appendix "Architecture Design"): residual
+blocks of LayerNorm -> Linear -> GELU (tanh approximation) -> Linear, orthogonal initialisation,
+and the block output modulated by FiLM from the observation and time embeddings
+(``cond="film"``). ``cond="concat"`` instead concatenates ``[x, obs, time embedding]`` at the
+input, the other conditioning used by the paper's toy experiments. The paper's control models
+are ~20M parameters; the defaults here are small enough to train in seconds on a CPU.
+"""
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+CONDITIONINGS = ("film", "concat")
+
+
+class SinusoidalTime(nn.Module):
+    """``t (B,) -> (B, dim)``: sines and cosines of ``2 pi f t`` for ``dim/2`` geometric f in
+    [1, 128], then a small MLP. ``t`` lives in [0, 1]; 0 and the two-pass objectives' t* = 0.9 map
+    to clearly distinct features."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        if dim % 2:
+            raise ValueError(f"time embedding dim must be even, got {dim}")
+        freqs = torch.exp(torch.linspace(0.0, math.log(128.0), dim // 2))
+        self.register_buffer("freqs", 2 * math.pi * freqs, persistent=False)
+        self.mlp = nn.Sequential(nn.Linear(dim, dim), nn.GELU(approximate="tanh"))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        angles = t[:, None] * self.freqs[None, :]
+        return self.mlp(torch.cat([angles.sin(), angles.cos()], dim=1))
+
+
+class ResidualBlock(nn.Module):
+    """``h + FiLM(Linear(GELU(Linear(LayerNorm(h)))))``; FiLM is skipped when ``cond_dim=0``."""
+
+    def __init__(self, hidden: int, cond_dim: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(hidden)
+        self.fc1 = nn.Linear(hidden, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.act = nn.GELU(approximate="tanh")
+        self.film = nn.Linear(cond_dim, 2 * hidden) if cond_dim else None
+
+    def forward(self, h: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
+        y = self.fc2(self.act(self.fc1(self.norm(h))))
+        if self.film is not None:
+            scale, shift = self.film(cond).chunk(2, dim=1)
+            y = y * (1 + scale) + shift
+        return h + y
+
+
+class ConditionalMLP(nn.Module):
+    """A residual MLP conditioned on an observation and a time.
+
+    Args:
+        obs_dim: observation size (histories are flattened by the caller).
+        act_shape: action shape, an int or a tuple such as ``(16, 2)`` for a 16-step chunk.
+        hidden: width of the residual stream.
+        depth: number of residual blocks.
+        cond: ``"film"`` (observation and time modulate every block) or ``"concat"``
+            (observation and time embedding are concatenated with ``x`` at the input).
+        time_dim: size of the sinusoidal time embedding.
+
+    Shapes: ``obs (B, obs_dim)``, ``x (B, *act_shape)``, ``t (B,)`` -> ``(B, *act_shape)``.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_shape: int | Sequence[int],
+        *,
+        hidden: int = 128,
+        depth: int = 3,
+        cond: str = "film",
+        time_dim: int = 32,
+    ) -> None:
+        super().__init__()
+        if cond not in CONDITIONINGS:
+            raise ValueError(f"unknown cond {cond!r}; valid: {', '.join(CONDITIONINGS)}")
+        self.obs_dim = obs_dim
+        self.act_shape = (act_shape,) if isinstance(act_shape, int) else tuple(act_shape)
+        self.cond = cond
+        act_dim = math.prod(self.act_shape)
+        self.time = SinusoidalTime(time_dim)
+        if cond == "film":
+            self.obs_embed = nn.Sequential(nn.Linear(obs_dim, hidden), nn.GELU(approximate="tanh"))
+            self.inp = nn.Linear(act_dim, hidden)
+            cond_dim = hidden + time_dim
+        else:
+            self.obs_embed = None
+            self.inp = nn.Linear(act_dim + obs_dim + time_dim, hidden)
+            cond_dim = 0
+        self.blocks = nn.ModuleList(ResidualBlock(hidden, cond_dim) for _ in range(depth))
+        self.out_norm = nn.LayerNorm(hidden)
+        self.out = nn.Linear(hidden, act_dim)
+        for module in self.modules():
+            if isinstance(module, nn.Linear):
+                nn.init.orthogonal_(module.weight)
+                nn.init.zeros_(module.bias)
+
+    def forward(self, obs: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        batch = obs.shape[0]
+        if obs.dim() != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must be (B, {self.obs_dim}), got {tuple(obs.shape)}")
+        if tuple(x.shape) != (batch, *self.act_shape):
+            expected = (batch, *self.act_shape)
+            raise ValueError(f"x must be {expected} (B, *act_shape), got {tuple(x.shape)}")
+        if tuple(t.shape) != (batch,):
+            raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
+        temb = self.time(t)
+        if self.cond == "film":
+            h = self.inp(x.flatten(1))
+            cond = torch.cat([self.obs_embed(obs), temb], dim=1)
+        else:
+            h = self.inp(torch.cat([x.flatten(1), obs, temb], dim=1))
+            cond = None
+        for block in self.blocks:
+            h = block(h, cond)
+        return self.out(self.out_norm(h)).view(batch, *self.act_shape)

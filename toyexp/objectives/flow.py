@@ -1,0 +1,77 @@
+"""Flow matching, the generative control policy (paper Eq. ``eq:flow`` and ``eq:ode``).
+
+    b_theta = argmin_theta  E || b_t(I_t | o) - dI_t/dt ||^2,
+              t ~ Unif[0, 1],  z ~ N(0, I),  I_t = t a + (1 - t) z,  dI_t/dt = a - z
+
+The network predicts a *velocity*. Sampling integrates d a_t / dt = b_t(a_t | o) from a_0 = z with
+``nfe`` Euler steps of size h = 1/nfe (appendix "Integrated Flow Prediction"):
+a_{k+1} = a_k + h b_{hk}(a_k | o); the paper's default is 9 steps. Noise modes for z: "gaussian"
+(a sample of the learned distribution, the paper's default), "zero" (z = 0, a deterministic
+policy) and "mean" (the average over ``n_samples`` = 64 integrated draws, the paper's "mean
+action" of Table B). With z ~ N(0, I) and exact integration the samples follow a | o, modes
+included (claim T3).
+
+The L1 option replaces the squared error with the absolute error; it has no flow-matching
+derivation (the paper's toy appendix says as much) and is offered for the loss ablation only.
+
+Draw order per call of ``loss``: z (shape of ``act``), then t (shape (B,)).
+The authors' public code takes the L2 norm over the action dimension and squares it, which
+equals the summed squared error used here.
+
+Taxonomy: distributional learning, stochasticity injection, supervised iteration (an independent
+regression target for every t).
+"""
+
+import torch
+
+from ._common import AtLeast, action_shape, at_time, check_batch, choose, error, initial_noise
+
+NAME = "flow"
+COMPONENTS = {"distributional": True, "stochasticity": True, "supervised_iteration": True}
+DEFAULT_NFE = 9
+VALID_NFE = AtLeast(1)
+NOISE_MODES = ("gaussian", "zero", "mean")
+DEFAULT_NOISE = "gaussian"
+
+
+def loss(
+    net, obs: torch.Tensor, act: torch.Tensor, *, generator=None, norm: str = "l2"
+) -> torch.Tensor:
+    """|| b(o, I_t, t) - (a - z) || with t ~ U[0, 1], z ~ N(0, I)."""
+    check_batch(obs, act)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    t = torch.rand(act.shape[0], generator=generator, dtype=act.dtype)
+    t_ = t.view(-1, *([1] * (act.dim() - 1)))
+    interpolant = t_ * act + (1 - t_) * z
+    return error(net(obs, interpolant, t), act - z, norm)
+
+
+def integrate(net, obs: torch.Tensor, z: torch.Tensor, nfe: int) -> torch.Tensor:
+    """Euler integration of the learned field from ``a_0 = z`` over [0, 1] in ``nfe`` steps."""
+    a, h = z, 1.0 / nfe
+    for k in range(nfe):
+        a = a + h * at_time(net, obs, a, k * h)
+    return a
+
+
+@torch.no_grad()
+def sample(
+    net,
+    obs: torch.Tensor,
+    act_shape,
+    *,
+    nfe=None,
+    noise=None,
+    generator=None,
+    n_samples: int = 64,
+):
+    """Integrate from z (zero, one Gaussian draw, or the mean over ``n_samples`` draws)."""
+    nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
+    noise = choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
+    shape = (obs.shape[0], *action_shape(act_shape))
+    if noise != "mean":
+        return integrate(net, obs, initial_noise(noise, shape, generator, obs), nfe)
+    # The mean action: integrate n_samples draws per observation in one batch, then average.
+    repeated = obs.repeat_interleave(n_samples, dim=0)
+    z = torch.randn((shape[0] * n_samples, *shape[1:]), generator=generator, dtype=obs.dtype)
+    return integrate(net, repeated, z, nfe).view(shape[0], n_samples, *shape[1:]).mean(dim=1)

@@ -1,0 +1,169 @@
+"""Population optima of every objective on two 1-D conditional toys (claims T1-T4).
+
+    python -m toyexp.population [--seed 0] [--out toyexp/results]
+
+Toys (o ~ U[-1, 1], N = 4096 training pairs):
+
+- **bimodal**: a = +1 with probability p(o) = (1 + 0.7 o) / 2, else a = -1. The conditional
+  mean is E[a | o] = 0.7 o, a value the data never takes.
+- **unimodal**: a = mu(o) + 0.05 eps with mu(o) = sin(2 o), eps ~ N(0, 1).
+
+Every objective trains with the same small network and budget; then, on a grid of observations
+o in {-0.6, -0.3, 0, 0.3, 0.6}:
+
+- ``first_pass_err``: max over the grid of |one-step read-out (``nfe=1``, z = 0) - E[a | o]| on
+  the bimodal toy. T1-T3 predict ~0 for regression, SF and the first pass of every two-pass
+  objective except MIP-NoSup (whose first pass has no target).
+- ``full_err``: the same for the full default inference (z = 0 where the sampler takes noise).
+- ``frac_plus_err``: max over the grid of |fraction of samples near +1 - p(o)|, with 2000
+  samples per o from the default sampler (z ~ N(0, I) where it takes noise); ~0 only for a
+  sampler that reproduces the mixture weights (T3: flow).
+- ``frac_between``: fraction of those samples with |a| < 0.5, i.e. between the modes where the
+  data has no mass: ~0 for a distribution fit, ~1 for a mean-seeking policy.
+- ``sample_std``: mean over the grid of the per-o standard deviation of those samples: 0 for a
+  deterministic policy (T4).
+- ``unimodal_err``: max over the grid of |mean of the default sampler's output - mu(o)| on the
+  unimodal toy (T1-T4: every objective recovers mu(o)).
+"""
+
+import argparse
+import csv
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from . import nets, objectives, train
+
+GRID = (-0.6, -0.3, 0.0, 0.3, 0.6)
+MIXTURE_SLOPE = 0.7
+
+# (row label, objective name, extra keyword arguments for loss and sample)
+RUNS = (
+    ("regression", "regression", {}),
+    ("flow", "flow", {}),
+    ("straight_flow", "straight_flow", {}),
+    ("residual_regression", "residual_regression", {}),
+    ("residual_regression[appendix]", "residual_regression", {"variant": "appendix"}),
+    ("tsd", "tsd", {}),
+    ("tsd[appendix]", "tsd", {"variant": "appendix"}),
+    ("mip", "mip", {}),
+    ("mip_dagger", "mip_dagger", {}),
+    ("mip_nosup", "mip_nosup", {}),
+    ("mip_nosup[end_to_end]", "mip_nosup", {"variant": "end_to_end"}),
+    ("mip_obs", "mip_obs", {}),
+    ("mip_dagger_obs", "mip_dagger_obs", {}),
+)
+
+
+@dataclass(frozen=True)
+class Config:
+    n_train: int = 4096
+    hidden: int = 64
+    depth: int = 2
+    steps: int = 2000
+    batch_size: int = 256
+    lr: float = 2e-3
+    n_samples: int = 2000
+
+
+def bimodal_data(n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """o ~ U[-1, 1]; a = +1 w.p. (1 + 0.7 o) / 2, else -1. Shapes (n, 1), (n, 1)."""
+    obs = 2 * torch.rand(n, 1, generator=generator) - 1
+    plus = torch.rand(n, 1, generator=generator) < (1 + MIXTURE_SLOPE * obs) / 2
+    return obs, plus.float() * 2 - 1
+
+
+def unimodal_data(n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """o ~ U[-1, 1]; a = sin(2 o) + 0.05 eps. Shapes (n, 1), (n, 1)."""
+    obs = 2 * torch.rand(n, 1, generator=generator) - 1
+    return obs, torch.sin(2 * obs) + 0.05 * torch.randn(n, 1, generator=generator)
+
+
+def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Module:
+    torch.manual_seed(seed)
+    net = nets.ConditionalMLP(1, 1, hidden=config.hidden, depth=config.depth)
+    train.fit(
+        name,
+        net,
+        obs,
+        act,
+        steps=config.steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=seed,
+        progress=False,
+        **hparams,
+    )
+    return net
+
+
+def _sample(module, net, obs, generator, hparams, **kwargs) -> torch.Tensor:
+    # Deterministic read-outs ask for z = 0 only where the sampler has a noise choice.
+    return module.sample(net, obs, 1, generator=generator, **hparams, **kwargs)
+
+
+def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
+    """Train one row of ``RUNS`` on both toys and return its measurements."""
+    _, name, hparams = next(run for run in RUNS if run[0] == label)
+    module = objectives.get(name)
+    data_gen = torch.Generator().manual_seed(seed)
+    grid = torch.tensor(GRID)[:, None]
+    mean = MIXTURE_SLOPE * grid
+    zero = {"noise": "zero"} if "zero" in module.NOISE_MODES else {}
+
+    net = _trained(name, hparams, *bimodal_data(config.n_train, data_gen), config, seed)
+    gen = torch.Generator().manual_seed(seed + 1)
+    first = _sample(module, net, grid, gen, hparams, nfe=1, **zero)
+    full = _sample(module, net, grid, gen, hparams, **zero)
+    many = grid.repeat_interleave(config.n_samples, dim=0)
+    draws = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
+    frac_plus = (draws > 0.5).float().mean(dim=1)
+    p_plus = (1 + MIXTURE_SLOPE * grid[:, 0]) / 2
+
+    net = _trained(name, hparams, *unimodal_data(config.n_train, data_gen), config, seed)
+    uni = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
+    return {
+        "objective": label,
+        "first_pass_err": (first - mean).abs().max().item(),
+        "full_err": (full - mean).abs().max().item(),
+        "full_at_0.6": full[-1, 0].item(),
+        "frac_plus_err": (frac_plus - p_plus).abs().max().item(),
+        "frac_plus_at_0.6": frac_plus[-1].item(),
+        "frac_between": (draws.abs() < 0.5).float().mean().item(),
+        "sample_std": draws.std(dim=1).mean().item(),
+        "unimodal_err": (uni.mean(dim=1) - torch.sin(2 * grid[:, 0])).abs().max().item(),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m toyexp.population",
+        description="Population optima of every objective on a bimodal and a unimodal 1-D toy "
+        "(claims T1-T4). Prints a table and writes population.csv.",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed for data, init and noise")
+    parser.add_argument("--out", type=Path, default=Path("toyexp/results"), help="output dir")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)  # tiny networks: one thread is fastest and never oversubscribes
+    start = time.time()
+    rows = [measure(label, seed=args.seed) for label, _, _ in tqdm(RUNS, desc="objectives")]
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "population.csv"
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in row.items()})
+    keys = list(rows[0])
+    print(" ".join(f"{k:>16s}" if i else f"{k:30s}" for i, k in enumerate(keys)))
+    for r in rows:
+        print(" ".join(f"{r[k]:16.3f}" if i else f"{r[k]:30s}" for i, k in enumerate(keys)))
+    print(f"config: {asdict(Config())}, seed {args.seed}")
+    print(f"wrote {path} in {time.time() - start:.0f}s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""The tutorial notebooks' support code (coursework check cells live in `tutorial.checks`)."""
