@@ -1,0 +1,148 @@
+"""``python -m theory``: run every check of claims E2, R1, R2, print the table, write CSVs and PNGs.
+
+Exit code 0 when every check of a correct (or corrected) statement passes, 1 otherwise. Rows with
+status "false as printed" are statements of the paper shown false by a counterexample; they are
+findings, not failures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+PARTS = ("all", "ridge", "lipschitz")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m theory",
+        description=(
+            "Verify the paper's theory numerically: the ridge surrogate of MIP (claims R1, R2; "
+            "sympy + Monte Carlo) and the sqrt(1+1/kappa) Lipschitz bound of the flow map (claim "
+            "E2; Gaussian and mixture targets). Prints one row per check and writes CSV + PNG "
+            "results. Exit code 1 if a check of a correct statement fails."
+        ),
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("theory/results"),
+        help="output directory (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--part", choices=PARTS, default="all", help="which checks to run (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="the small sizes used by tests/test_theory.py"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide tqdm progress bars")
+    return parser.parse_args(argv)
+
+
+def write_csv(path: Path, rows: list[object]) -> None:
+    """Write dicts or dataclass instances as CSV (arrays are not expected in rows)."""
+    dict_rows = [asdict(r) if is_dataclass(r) else dict(r) for r in rows]
+    if not dict_rows:
+        return
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(dict_rows[0]))
+        writer.writeheader()
+        writer.writerows(dict_rows)
+
+
+def write_columns(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """Write equal-length 1-D arrays as CSV columns."""
+    keys = list(columns)
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(keys)
+        writer.writerows(zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    # Heavy imports after argument parsing, so that --help and bad input answer at once.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from theory import lipschitz_bound, plots, ridge_surrogate
+    from theory.report import CheckResult, format_table
+
+    def save(fig: plt.Figure, path: Path) -> None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    progress = not args.no_progress
+    if args.quick:
+        args.out = args.out / "quick"
+        args.out.mkdir(parents=True, exist_ok=True)
+    # Independent streams per part, so that --part ridge/lipschitz reproduce the rows of --part all.
+    ridge_rng, lip_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(args.seed).spawn(2)
+    )
+    start = time.perf_counter()
+    results: list[CheckResult] = []
+    if args.part in ("all", "ridge"):
+        cfg = ridge_surrogate.QUICK if args.quick else ridge_surrogate.RidgeConfig()
+        ridge_results, ridge_data = ridge_surrogate.run_checks(ridge_rng, cfg, progress)
+        results += ridge_results
+        write_csv(args.out / "ridge_monte_carlo.csv", ridge_data["monte_carlo"])
+        write_columns(args.out / "ridge_shrink_factor.csv", ridge_data["shrink_curves"])
+        save(
+            plots.shrink_factor(ridge_data["shrink_curves"], ridge_data["shrink_params"]),
+            args.out / "ridge_shrink_factor.png",
+        )
+        save(plots.off_subspace(ridge_data["off_subspace"]), args.out / "ridge_off_subspace.png")
+        save(plots.monte_carlo(ridge_data["monte_carlo"]), args.out / "ridge_monte_carlo.png")
+    if args.part in ("all", "lipschitz"):
+        cfg = lipschitz_bound.QUICK if args.quick else lipschitz_bound.LipschitzConfig()
+        lip_results, lip_data = lipschitz_bound.run_checks(lip_rng, cfg, progress)
+        results += lip_results
+        write_csv(args.out / "lipschitz_tightness.csv", lip_data["tightness"])
+        write_columns(args.out / "lipschitz_scalar_asymptotics.csv", lip_data["scalar_asymptotics"])
+        write_csv(args.out / "lipschitz_mixture.csv", lip_data["mixture"])
+        bim = lip_data["bimodal"]
+        write_columns(
+            args.out / "lipschitz_bimodal.csv",
+            {k: bim[k] for k in ("z", "dphi_do", "int_e", "ratio")},
+        )
+        save(
+            plots.tightness(lip_data["tightness"], lip_data["scalar_asymptotics"]),
+            args.out / "lipschitz_tightness.png",
+        )
+        save(
+            plots.contractivity(lip_data["contractivity"]), args.out / "lipschitz_contractivity.png"
+        )
+        save(plots.bimodal(bim), args.out / "lipschitz_bimodal.png")
+    write_csv(
+        args.out / ("checks_quick.csv" if args.quick else "checks.csv"),
+        [r.as_row() for r in results],
+    )
+    elapsed = time.perf_counter() - start
+    print(format_table(results))
+    n_fail = sum(r.failed for r in results)
+    n_false = sum(r.status == "false as printed" for r in results)
+    print(
+        f"\n{len(results)} checks in {elapsed:.0f} s: {n_fail} failed, {n_false} printed "
+        f"statements shown false (counterexamples in the detail column of the checks CSV)."
+    )
+    for r in results:
+        if r.status in ("false as printed", "FAIL"):
+            print(f"  [{r.status}] {r.name}: {r.detail}")
+    return 1 if n_fail else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
