@@ -126,10 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             plots.contractivity(lip_data["contractivity"]), args.out / "lipschitz_contractivity.png"
         )
         save(plots.bimodal(bim), args.out / "lipschitz_bimodal.png")
-    write_csv(
-        args.out / ("checks_quick.csv" if args.quick else "checks.csv"),
-        [r.as_row() for r in results],
-    )
+    write_csv(args.out / "checks.csv", [r.as_row() for r in results])
     elapsed = time.perf_counter() - start
     print(format_table(results))
     n_fail = sum(r.failed for r in results)
