@@ -22,6 +22,9 @@ o in {-0.6, -0.3, 0, 0.3, 0.6}:
   data has no mass: ~0 for a distribution fit, ~1 for a mean-seeking policy.
 - ``sample_std``: mean over the grid of the per-o standard deviation of those samples: 0 for a
   deterministic policy (T4).
+- ``z_std``: mean over the grid of the per-o standard deviation of the output when z ~ N(0, I)
+  is fed to a sampler that accepts noise (flow, SF, TSD, MIP); empty otherwise. T2 predicts ~0
+  for SF, whose optimum ignores z.
 - ``unimodal_err``: max over the grid of |mean of the default sampler's output - mu(o)| on the
   unimodal toy (T1-T4: every objective recovers mu(o)).
 """
@@ -121,6 +124,10 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
     many = grid.repeat_interleave(config.n_samples, dim=0)
     draws = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
     frac_plus = (draws > 0.5).float().mean(dim=1)
+    z_std = float("nan")
+    if "gaussian" in module.NOISE_MODES:
+        noisy = _sample(module, net, many, gen, hparams, noise="gaussian")
+        z_std = noisy.view(len(GRID), config.n_samples).std(dim=1).mean().item()
     p_plus = (1 + MIXTURE_SLOPE * grid[:, 0]) / 2
 
     net = _trained(name, hparams, *unimodal_data(config.n_train, data_gen), config, seed)
@@ -134,6 +141,7 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
         "frac_plus_at_0.6": frac_plus[-1].item(),
         "frac_between": (draws.abs() < 0.5).float().mean().item(),
         "sample_std": draws.std(dim=1).mean().item(),
+        "z_std": z_std,
         "unimodal_err": (uni.mean(dim=1) - torch.sin(2 * grid[:, 0])).abs().max().item(),
     }
 
