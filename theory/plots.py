@@ -76,7 +76,7 @@ def contractivity(curves: dict[str, np.ndarray]) -> Figure:
         axes[1].plot(t, int_op, ":", color=c, label=f"int_0^t ||A||_op, kappa={k:g}")
         axes[1].plot(t, np.log(time_weight(k, 0.0, t)), color=c, label="log sqrt((k(1-t)^2+t^2)/k)")
     axes[0].axhline(0, color="k", lw=0.5)
-    axes[0].set(xlabel="t", title="anisotropic Gaussian: contraction rate", ylim=(-6, 3))
+    axes[0].set(xlabel="t", title="anisotropic Gaussian: contraction rate", ylim=(-4, 4))
     axes[0].legend(fontsize=7)
     axes[1].axhline(0, color="k", lw=0.5)
     axes[1].set(xlabel="t", title="lemma:avg velocity bound (s = 0): LHS > RHS")

@@ -668,7 +668,7 @@ def general_checks(rng: np.random.Generator, n_random: int) -> list[CheckResult]
 
 # The isotropic example of the checks and figures: MIP's t* = 0.9 gives c1 = 0.9, c2 = 0.1.
 ISO_S = np.array([0.3, 0.8, 1.5, 3.0])
-ISO = {"eta": 0.4, "c1": 0.9, "c2": 0.1, "lam1": 0.5, "lam2": 0.2}
+ISO = {"eta": 0.4, "c1": 0.9, "c2": 0.1, "lam1": 0.5, "lam2": 0.01}
 
 
 def isotropic_numeric_check() -> CheckResult:
@@ -898,16 +898,10 @@ def run_checks(
     results += r2_grid_checks(rng, cfg.grid_draws)
     results += projection_checks(rng, cfg.n_random // 4 + 1)
     results += faithfulness_checks(rng)
-    params = {"eta": ISO["eta"], "c1": ISO["c1"], "c2": ISO["c2"], "lambda2": 0.01}
-    curves = shrink_factor_curves(
-        np.linspace(0.01, 4.0, 200),
-        params["eta"],
-        params["c1"],
-        params["c2"],
-        (0.0, 0.1, 1.0),
-        0.01,
-    )
-    demo = off_subspace_demo(params["eta"], params["c1"], params["c2"], 0.01, np.array([0.6, 0.8]))
+    eta, c1, c2, lam2 = ISO["eta"], ISO["c1"], ISO["c2"], ISO["lam2"]
+    params = {"eta": eta, "c1": c1, "c2": c2, "lambda2": lam2}
+    curves = shrink_factor_curves(np.linspace(0.01, 4.0, 200), eta, c1, c2, (0.0, 0.1, 1.0), lam2)
+    demo = off_subspace_demo(eta, c1, c2, lam2, np.array([0.6, 0.8]))
     data = {
         "monte_carlo": mc_rows,
         "shrink_curves": curves,
