@@ -1,5 +1,329 @@
-"""``python -m toyexp``: for now, the population-optimum demo of every objective (T1-T4)."""
+"""``python -m toyexp``: the paper's toy experiments (claims E1 and A3), tables and figures.
 
-from .population import main
+    python -m toyexp                                  # every task, 3 seeds, FiLM, L2 (~10 min)
+    python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
+    python -m toyexp --full                           # 256 wide, both conds and losses (~1 h)
+    python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
 
-main()
+See ``toyexp/runner.py`` for the objective spec syntax and ``toyexp/tasks/*.py`` for the data
+and every metric.
+"""
+
+import argparse
+import multiprocessing
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from . import tasks
+from .runner import (
+    CONDS,
+    FULL_OBJECTIVES,
+    FULL_TASKS,
+    LOSSES,
+    make_jobs,
+    parse_spec,
+    plot_steps,
+    reference_rows,
+    run_job,
+    summarize,
+    table,
+    task_configs,
+    task_data,
+    write_csv,
+)
+
+DESCRIPTION = """\
+Train every toy task x objective x seed, print one mean ± std table per task configuration and
+write CSV tables and PNG figures to --out.
+
+Tasks (name or name:config): sin_inverse (E1: y = sin(1/x)), reconstruction (A3: a scalar sum of
+sines, 50 samples), projection (A3: piecewise rank-3 subspaces in R^8; configs resolvable and
+report), lie (A3: components rotating at increasing speeds; configs resolvable and report).
+
+Objective specs: name[variant]@nfe:noise, e.g. regression, flow@9, flow@1, flow@9:zero
+(integrate from z = 0), flow@9:mean (average over z, with its spread), mip@1 (the one-step
+read-out), tsd[appendix], straight_flow[toy_code]@9 (the authors' toy-code "straight flow").
+Read-outs of the same objective share one trained network. Default: each task's own list.
+"""
+
+
+def _task(text: str) -> str:
+    try:
+        task_configs(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (or 'all')") from None
+    return text
+
+
+def _spec(text: str):
+    try:
+        return parse_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _count(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m toyexp",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--task",
+        nargs="+",
+        type=_task,
+        default=None,
+        metavar="TASK",
+        help=f"tasks to run: all (default) or any of {', '.join(tasks.TASKS)}, optionally "
+        f"name:config (--full default: {' '.join(FULL_TASKS)})",
+    )
+    parser.add_argument(
+        "--objectives",
+        nargs="+",
+        type=_spec,
+        default=[],
+        metavar="SPEC",
+        help=f"objective specs (default: each task's list; --full: {' '.join(FULL_OBJECTIVES)})",
+    )
+    parser.add_argument(
+        "--seeds",
+        nargs="+",
+        type=_count(0),
+        default=[0, 1, 2],
+        metavar="SEED",
+        help="seeds for initialisation and noise (default: 0 1 2)",
+    )
+    parser.add_argument(
+        "--steps",
+        nargs="+",
+        type=_count(1),
+        default=[None],
+        metavar="N",
+        help="training steps; several values run a sweep (default: each task's config)",
+    )
+    parser.add_argument(
+        "--cond",
+        choices=[*CONDS, "both"],
+        default=None,
+        help="network conditioning (default: film; --full: both)",
+    )
+    parser.add_argument(
+        "--loss",
+        choices=["l2", "l1", "both"],
+        default=None,
+        help="training loss norm (default: l2; --full: both)",
+    )
+    parser.add_argument(
+        "--full",
+        action="store_true",
+        help="closer to the paper's scale: 256 wide, 3 blocks, each task's full_steps, "
+        "both conditionings and both losses, the report's modes on the resolvable tasks "
+        "(about an hour on 2 cores)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=_count(1),
+        default=1,
+        help="parallel training processes, one thread each (default 1; 2 pays off only on "
+        "otherwise idle cores)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("outputs/toyexp"),
+        help="directory for CSV and PNG files (default: outputs/toyexp)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = parser.parse_args(argv)
+    if args.task is None:
+        args.task = list(FULL_TASKS) if args.full else ["all"]
+    if args.full and not args.objectives:
+        args.objectives = [parse_spec(s) for s in FULL_OBJECTIVES]
+    cond = args.cond or ("both" if args.full else "film")
+    loss = args.loss or ("both" if args.full else "l2")
+    args.conds = list(CONDS) if cond == "both" else [cond]
+    args.losses = list(LOSSES) if loss == "both" else [loss]
+    return args
+
+
+def _portable(job):
+    """``run_job`` with predictions as numpy arrays, cheap to send between processes."""
+    result = run_job(job)
+    result["preds"] = {
+        label: {k: None if v is None else v.numpy() for k, v in p.items()}
+        for label, p in result["preds"].items()
+    }
+    return result
+
+
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+
+
+def execute(jobs, workers: int, progress: bool) -> list[dict]:
+    """Run ``jobs`` (in ``workers`` processes when > 1) with a progress bar."""
+    bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
+    results = []
+    if workers == 1:
+        for job in jobs:
+            results.append(_portable(job))
+            bar.update()
+    else:
+        with multiprocessing.get_context().Pool(workers, initializer=_init_worker) as pool:
+            for result in pool.imap_unordered(_portable, jobs):
+                results.append(result)
+                bar.update()
+    bar.close()
+    return results
+
+
+def _order(summary, labels, conds, losses):
+    def key(row):
+        is_ref = row["objective"].startswith("ref:")
+        return (
+            is_ref,
+            labels.index(row["objective"]) if row["objective"] in labels else 0,
+            conds.index(row["cond"]) if row["cond"] in conds else 0,
+            losses.index(row["loss"]) if row["loss"] in losses else 0,
+            row["steps"],
+        )
+
+    return sorted(summary, key=key)
+
+
+def report(task: str, config: str, results, args) -> list[str]:
+    """Print and write everything for one task configuration; returns the printed text."""
+    printed: list[str] = []
+
+    def say(text: str) -> None:
+        print(text)
+        printed.append(text)
+
+    module = tasks.get(task)
+    data = task_data(task, config)
+    mine = [r for r in results if r["job"].task == task and r["job"].config == config]
+    labels = [spec.label for spec in args.objectives] or list(module.OBJECTIVES)
+    rows = [row for r in mine for row in r["rows"]]
+    summary = _order(
+        summarize(rows + reference_rows(task, config, args.seeds)), labels, args.conds, args.losses
+    )
+    steps = sorted({row["steps"] for row in rows})
+    show = tuple(
+        k
+        for k, values in (("cond", args.conds), ("loss", args.losses), ("steps", steps))
+        if len(values) > 1
+    )
+    prefix = f"{task}-{config}"
+    say(f"\n== {task} [{config}]: {module.describe(data)}")
+    say(table(summary, module.TABLE_METRICS, show))
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(args.out / f"{prefix}_runs.csv", rows)
+    write_csv(args.out / f"{prefix}_summary.csv", summary)
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cond, loss, seed, last = args.conds[0], args.losses[0], min(args.seeds), steps[-1]
+    chosen = [
+        r
+        for r in mine
+        if (r["job"].cond, r["job"].loss, r["job"].seed) == (cond, loss, seed)
+        and r["rows"][0]["steps"] == last
+    ]
+    preds = {
+        label: {k: None if v is None else torch.from_numpy(v) for k, v in p.items()}
+        for r in chosen
+        for label, p in r["preds"].items()
+    }
+    plotted = [
+        row
+        for row in summary
+        if row["cond"] in (cond, "-") and row["loss"] in (loss, "-") and row["steps"] in (last, 0)
+    ]
+    fig = module.plot(preds, data, plotted, args.out / f"{prefix}.png")
+    plt.close(fig)
+    if len(steps) > 1:
+        plot_steps(
+            summary,
+            module.KEY_METRICS,
+            f"{task} [{config}]: metrics vs training steps",
+            args.out / f"{prefix}_steps.png",
+        )
+    if hasattr(module, "compare"):
+        pair_rows = []
+        for combo in {(r["job"].cond, r["job"].loss, r["rows"][0]["steps"]) for r in mine}:
+            by_seed: dict[int, dict] = {}
+            for r in mine:
+                if (r["job"].cond, r["job"].loss, r["rows"][0]["steps"]) == combo:
+                    for label, p in r["preds"].items():
+                        by_seed.setdefault(r["job"].seed, {})[label] = torch.from_numpy(p["pred"])
+            for row in module.compare(by_seed, data):
+                pair_rows.append(
+                    {
+                        "task": task,
+                        "config": config,
+                        "objective": row.pop("pair"),
+                        "cond": combo[0],
+                        "loss": combo[1],
+                        "steps": combo[2],
+                        **row,
+                    }
+                )
+        if pair_rows:
+            pairs = summarize(sorted(pair_rows, key=lambda r: (r["cond"], r["loss"], r["steps"])))
+            say("\ncurve distance relative to error vs truth (<< 1: the same curve)")
+            say(table(pairs, ("rel_high", "rel_smooth", "rel_all"), show))
+            write_csv(args.out / f"{prefix}_pairs.csv", pairs)
+    return printed
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
+    start = time.perf_counter()
+    jobs = make_jobs(
+        args.task,
+        args.objectives,
+        seeds=args.seeds,
+        steps=args.steps,
+        conds=args.conds,
+        losses=args.losses,
+        full=args.full,
+    )
+    results = execute(jobs, args.workers, not args.no_progress)
+    pairs = list(dict.fromkeys(tc for selector in args.task for tc in task_configs(selector)))
+    printed = [line for task, config in pairs for line in report(task, config, results, args)]
+    wall = time.perf_counter() - start
+    train_s = sum(r["rows"][0]["train_s"] for r in results)
+    command = shlex.join(["python", "-m", "toyexp", *(sys.argv[1:] if argv is None else argv)])
+    summary = (
+        f"{command}\n{len(jobs)} networks trained in {train_s:.0f} s of worker time; "
+        f"total wall time {wall:.0f} s ({wall / 60:.1f} min) with {args.workers} worker(s)"
+    )
+    (args.out / "run.txt").write_text(summary + "\n")
+    (args.out / "tables.txt").write_text("\n".join([*printed, "", summary]) + "\n")
+    print(f"\nwrote {args.out}/\n{summary}")
+
+
+if __name__ == "__main__":
+    main()

@@ -18,10 +18,14 @@ every step returns E[a | o] and more steps cannot help (the paper's "SF gains no
 steps", claim C1). With ``nfe = 1`` the integrator reduces to pi(o, 0, 0), which is the one-call
 rule with z = 0.
 
-Draw order per call of ``loss``: z (shape of ``act``).
+Draw order per call of ``loss``: z (shape of ``act``); with ``interpolant_input=True``, z then t.
 
-The authors' toy code calls flow matching *without time input* "straight flow"; that is a
-different model (a velocity field), not this one.
+``interpolant_input=True`` is the model the authors' toy code calls "straight flow" (not
+Section 4's SF, and not one of the paper's versions, hence not a ``variant``): the network is
+trained to predict a from the interpolant I_t = t a + (1 - t) z at t ~ U[0, 1] while its time
+input stays 0, || pi_theta(o, I_t, 0) - a ||, and sampling runs the integrator above with the
+network fed a_s itself (the kind of input it saw in training) instead of s * a_s. Its optimum is
+E[a | o, I_t = x] averaged over the unknown t, a denoiser rather than the conditional mean.
 
 Taxonomy: stochasticity injection only.
 """
@@ -39,17 +43,37 @@ DEFAULT_NOISE = "zero"
 
 
 def loss(
-    net, obs: torch.Tensor, act: torch.Tensor, *, generator=None, norm: str = "l2"
+    net,
+    obs: torch.Tensor,
+    act: torch.Tensor,
+    *,
+    generator=None,
+    norm: str = "l2",
+    interpolant_input: bool = False,
 ) -> torch.Tensor:
-    """|| pi(o, z, 0) - a || with z ~ N(0, I)."""
+    """|| pi(o, z, 0) - a || with z ~ N(0, I); || pi(o, I_t, 0) - a || if ``interpolant_input``."""
     check_batch(obs, act)
     z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    if interpolant_input:
+        t = torch.rand(act.shape[0], generator=generator, dtype=act.dtype)
+        t_ = t.view(-1, *([1] * (act.dim() - 1)))
+        z = t_ * act + (1 - t_) * z
     return error(at_time(net, obs, z, 0.0), act, norm)
 
 
 @torch.no_grad()
-def sample(net, obs: torch.Tensor, act_shape, *, nfe=None, noise=None, generator=None):
-    """One call pi(o, z, 0) for ``nfe = 1``; the appendix integrator from a_0 = z otherwise."""
+def sample(
+    net,
+    obs: torch.Tensor,
+    act_shape,
+    *,
+    nfe=None,
+    noise=None,
+    generator=None,
+    interpolant_input: bool = False,
+):
+    """One call pi(o, z, 0) for ``nfe = 1``; the appendix integrator from a_0 = z otherwise
+    (network input ``a_s`` instead of ``s * a_s`` when ``interpolant_input``)."""
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     noise = choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     z = initial_noise(noise, (obs.shape[0], *action_shape(act_shape)), generator, obs)
@@ -58,5 +82,6 @@ def sample(net, obs: torch.Tensor, act_shape, *, nfe=None, noise=None, generator
     a = z
     for k in range(nfe):
         s, t = k / nfe, (k + 1) / nfe
-        a = (t - s) / (1 - s) * at_time(net, obs, s * a, 0.0) + (1 - t) / (1 - s) * a
+        x = a if interpolant_input else s * a
+        a = (t - s) / (1 - s) * at_time(net, obs, x, 0.0) + (1 - t) / (1 - s) * a
     return a

@@ -1,0 +1,85 @@
+"""``python -m toyexp.bench``: wall time per task and objective, and training throughput.
+
+Trains one seed of every network of each task's default configuration and objective list
+(exactly what ``python -m toyexp`` trains per seed), in this process with one thread, and
+prints per network the training time, the evaluation time of its read-outs, and the achieved
+throughput in optimiser steps and training samples per second. The last lines extrapolate to
+the default run (3 seeds, one worker). Figures depend on the machine and on whatever else runs
+on it; the command prints the 1-minute load average next to them for that reason.
+
+    python -m toyexp.bench                      # every task, default steps
+    python -m toyexp.bench --task lie --steps 200
+"""
+
+import argparse
+import os
+import time
+from dataclasses import replace
+
+import torch
+
+from . import tasks
+from .runner import make_jobs, run_job, task_configs
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m toyexp.bench",
+        description="Time one seed of every network of the default toy run and print the "
+        "training throughput.",
+    )
+    parser.add_argument(
+        "--task", nargs="+", default=["all"], choices=["all", *tasks.TASKS], help="tasks to time"
+    )
+    parser.add_argument("--steps", type=int, default=None, help="override the training steps")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the timed networks")
+    args = parser.parse_args(argv)
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    jobs = make_jobs(
+        args.task,
+        [],
+        seeds=[args.seed],
+        steps=[args.steps],
+        conds=["film"],
+        losses=["l2"],
+        full=False,
+    )
+    order = {tc: i for i, tc in enumerate(tc for s in args.task for tc in task_configs(s))}
+    jobs.sort(key=lambda job: order[(job.task, job.config)])
+    # Warm-up (first-call allocations and kernel selection), so the first row is not inflated.
+    run_job(replace(jobs[0], steps=5))
+    head = f"{'task':24s} {'network (read-outs)':58s} {'steps':>6s} {'train s':>8s} "
+    head += f"{'eval s':>7s} {'steps/s':>8s} {'samples/s':>10s}"
+    print(head + "\n" + "-" * len(head))
+    per_task: dict[str, float] = {}
+    for job in jobs:
+        result = run_job(job)
+        row = result["rows"][0]
+        train_s = row["train_s"]
+        eval_s = sum(r["eval_s"] for r in result["rows"])
+        config = job.resolved_config()
+        batch = min(config.batch_size, config.n_train)
+        readouts = ", ".join(spec.label for spec in job.specs)
+        name = f"{job.task}:{job.config}"
+        print(
+            f"{name:24s} {readouts[:58]:58s} {row['steps']:6d} {train_s:8.2f} {eval_s:7.2f} "
+            f"{row['steps'] / train_s:8.0f} {row['steps'] * batch / train_s:10.0f}"
+        )
+        per_task[name] = per_task.get(name, 0.0) + train_s + eval_s
+    print()
+    for name, seconds in per_task.items():
+        print(f"{name:24s} {seconds:7.1f} s per seed -> {3 * seconds / 60:5.1f} min for 3 seeds")
+    total = sum(per_task.values())
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"all timed networks: {total:.0f} s; a 3-seed run with one worker needs about "
+        f"{3 * total / 60:.1f} min plus reporting. Wall time {time.perf_counter() - start:.0f} s, "
+        f"1-minute load average {load:.2f} on {os.cpu_count()} cores."
+    )
+
+
+if __name__ == "__main__":
+    main()

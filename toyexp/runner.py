@@ -1,0 +1,377 @@
+"""Train every (task, objective, conditioning, loss, seed) combination and tabulate the metrics.
+
+The command line is ``python -m toyexp`` (``toyexp/__main__.py``); this module holds the parts
+it is built from, usable from notebooks too:
+
+    specs = [parse_spec("regression"), parse_spec("flow@9:zero")]
+    jobs = make_jobs(["reconstruction:report"], specs, seeds=[0], steps=[None],
+                     conds=["film"], losses=["l2"], full=False)
+    results = [run_job(job) for job in jobs]
+
+Objective specs: ``name[variant]@nfe:noise``, every part but the name optional.
+
+- ``name`` is a registry name of ``toyexp.objectives``; ``[variant]`` a value of its
+  ``VARIANTS`` (e.g. ``tsd[appendix]``), or ``straight_flow[toy_code]``, the authors' toy code's
+  "straight flow" (``interpolant_input=True``, see ``toyexp/objectives/straight_flow.py``).
+- ``@nfe`` samples with that many function evaluations (``flow@1``, ``mip@1`` = the one-step
+  read-out); the objective's default otherwise.
+- ``:noise`` is a sampler noise mode (``flow@9:zero`` integrates from z = 0), or ``mean``: the
+  average of ``n_draws`` samples with Gaussian z, whose per-point standard deviation is also
+  kept (``flow@9:mean``). Without it the sampler's default is used (flow: one z ~ N(0, I)).
+
+Specs that differ only in ``@nfe``/``:noise`` are read-outs of one trained network: ``mip`` and
+``mip@1`` train once. Every network starts from ``torch.manual_seed(seed)``; ``fit`` gets the
+same ``seed``; sampling uses a generator seeded with ``10_000 + seed``; the data of a task
+configuration are fixed (``Config.data_seed``), so seeds vary initialisation and noise only.
+"""
+
+import csv
+import math
+import re
+import statistics
+import time
+from collections import defaultdict
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+
+from . import nets, objectives, tasks, train
+
+CONDS = ("film", "concat")
+LOSSES = ("l2", "l1")
+FULL_SIZE = {"hidden": 256, "depth": 3}
+# --full defaults: the report's five modes (regression, flow, its "straight flow", MIP, MIP one
+# step) plus the free flow read-out from z = 0, on the configurations 50 samples can resolve
+# (the report configurations sit at chance at any training length; sin(1/x) is about a small
+# network, so it stays in the default run and the steps sweep).
+FULL_TASKS = ("reconstruction", "projection:resolvable", "lie:resolvable")
+FULL_OBJECTIVES = (
+    "regression",
+    "flow@9",
+    "flow@9:zero",
+    "straight_flow[toy_code]@9",
+    "mip",
+    "mip@1",
+)
+# Named options that are not a ``VARIANTS`` entry of their objective.
+EXTRA_VARIANTS = {("straight_flow", "toy_code"): {"interpolant_input": True}}
+SPEC_PATTERN = re.compile(
+    r"^(?P<name>[a-z_]+)(\[(?P<variant>[a-z_]+)\])?(@(?P<nfe>\d+))?(:(?P<noise>[a-z]+))?$"
+)
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One objective read-out: ``label`` as typed, and what it means."""
+
+    label: str
+    name: str
+    variant: str | None = None
+    nfe: int | None = None
+    noise: str | None = None
+
+    @property
+    def hparams(self) -> dict:
+        """Keyword arguments for both ``loss`` and ``sample``."""
+        if self.variant is None:
+            return {}
+        return EXTRA_VARIANTS.get((self.name, self.variant), {"variant": self.variant})
+
+    @property
+    def net_key(self) -> tuple[str, str | None]:
+        """Specs with the same key share one trained network."""
+        return (self.name, self.variant)
+
+
+def parse_spec(text: str) -> Spec:
+    """``"flow@9:zero" -> Spec(...)``; ``ValueError`` naming the valid choices otherwise."""
+    match = SPEC_PATTERN.match(text)
+    if match is None:
+        raise ValueError(f"bad objective spec {text!r}; expected name[variant]@nfe:noise")
+    name, variant, nfe, noise = match.group("name", "variant", "nfe", "noise")
+    if name not in objectives.OBJECTIVES:
+        raise ValueError(f"unknown objective {name!r}; valid: {', '.join(objectives.OBJECTIVES)}")
+    module = objectives.get(name)
+    if variant is not None:
+        valid = list(getattr(module, "VARIANTS", ())) + [v for n, v in EXTRA_VARIANTS if n == name]
+        if variant not in valid:
+            shown = ", ".join(valid) or "none"
+            raise ValueError(f"{name}: unknown variant {variant!r}; valid: {shown}")
+    nfe = None if nfe is None else int(nfe)
+    if nfe is not None and nfe not in module.VALID_NFE:
+        raise ValueError(f"{name}: invalid nfe {nfe}; valid: {module.VALID_NFE}")
+    modes = module.NOISE_MODES
+    if noise is not None and noise not in modes and not (noise == "mean" and "gaussian" in modes):
+        valid = list(modes) + (["mean"] if "gaussian" in modes and "mean" not in modes else [])
+        raise ValueError(f"{name}: invalid noise {noise!r}; valid: {', '.join(valid)}")
+    return Spec(text, name, variant, nfe, noise)
+
+
+def task_configs(selector: str) -> list[tuple[str, str]]:
+    """``"projection" -> [("projection", "resolvable"), ("projection", "report")]``;
+    ``"projection:report" -> [("projection", "report")]``; ``"all"`` -> every pair."""
+    if selector == "all":
+        return [(name, c) for name, module in tasks.TASKS.items() for c in module.CONFIGS]
+    name, _, config = selector.partition(":")
+    module = tasks.get(name)
+    if config and config not in module.CONFIGS:
+        raise ValueError(f"{name}: unknown config {config!r}; valid: {', '.join(module.CONFIGS)}")
+    return [(name, config)] if config else [(name, c) for c in module.CONFIGS]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One network to train and the read-outs to evaluate from it."""
+
+    task: str
+    config: str
+    cond: str
+    loss: str
+    seed: int
+    steps: int | None  # None: the configuration's own
+    full: bool
+    specs: tuple[Spec, ...]
+
+    def resolved_config(self) -> tasks.Config:
+        """The task configuration with ``--full`` and ``--steps`` applied."""
+        config = tasks.get(self.task).CONFIGS[self.config]
+        if self.full:
+            config = replace(config, steps=config.full_steps, **FULL_SIZE)
+        return config if self.steps is None else replace(config, steps=self.steps)
+
+    @property
+    def cost(self) -> float:
+        """Relative training cost, to start the longest jobs first."""
+        config = self.resolved_config()
+        passes = 1 if self.specs[0].name in ("regression", "flow", "straight_flow") else 2
+        return config.steps * passes * config.batch_size * config.hidden
+
+
+def make_jobs(selectors, specs, *, seeds, steps, conds, losses, full: bool) -> list[Job]:
+    """Every combination, one job per trained network, longest first. Empty ``specs``: each
+    task's own ``OBJECTIVES``."""
+    jobs = []
+    for selector in selectors:
+        for task, config in task_configs(selector):
+            task_specs = specs or [parse_spec(s) for s in tasks.get(task).OBJECTIVES]
+            grouped: dict[tuple, list[Spec]] = defaultdict(list)
+            for spec in task_specs:
+                grouped[spec.net_key].append(spec)
+            for group in grouped.values():
+                for n_steps in steps:
+                    for cond in conds:
+                        for loss in losses:
+                            for seed in seeds:
+                                jobs.append(
+                                    Job(task, config, cond, loss, seed, n_steps, full, tuple(group))
+                                )
+    return sorted(jobs, key=lambda job: -job.cost)
+
+
+@lru_cache(maxsize=8)
+def task_data(task: str, config: str) -> tasks.Data:
+    """The (deterministic) data of a task configuration, built once per process."""
+    module = tasks.get(task)
+    cfg = module.CONFIGS[config]
+    return module.make_data(cfg.data_seed, cfg)
+
+
+def predict(spec: Spec, net, data: tasks.Data, n_draws: int, generator) -> tuple:
+    """``(pred (M, *act_shape), std or None)`` of one read-out on the evaluation points."""
+    module = objectives.get(spec.name)
+    kwargs = {"nfe": spec.nfe, "generator": generator, **spec.hparams}
+    obs, shape = data.eval_obs, data.act_shape
+    if spec.noise != "mean":
+        return module.sample(net, obs, shape, noise=spec.noise, **kwargs), None
+    # The mean over z, with the spread: n_draws Gaussian samples per point in one batch.
+    draws = module.sample(net, obs.repeat(n_draws, 1), shape, noise="gaussian", **kwargs)
+    draws = draws.view(n_draws, *obs.shape[:1], *shape)
+    return draws.mean(dim=0), draws.std(dim=0)
+
+
+def run_job(job: Job) -> dict:
+    """Train one network and evaluate its read-outs.
+
+    Returns ``{"rows": [one metrics dict per read-out], "preds": {label: {"pred", "std"}}}``.
+    """
+    torch.set_num_threads(1)
+    module = tasks.get(job.task)
+    config = job.resolved_config()
+    data = task_data(job.task, job.config)
+    first = job.specs[0]
+    torch.manual_seed(job.seed)
+    net = nets.ConditionalMLP(
+        data.train_obs.shape[1],
+        data.act_shape,
+        hidden=config.hidden,
+        depth=config.depth,
+        cond=job.cond,
+    )
+    start = time.perf_counter()
+    history = train.fit(
+        first.name,
+        net,
+        data.train_obs,
+        data.train_act,
+        steps=config.steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=job.seed,
+        progress=False,
+        norm=job.loss,
+        **first.hparams,
+    )
+    train_s = time.perf_counter() - start
+    rows, preds = [], {}
+    for spec in job.specs:
+        start = time.perf_counter()
+        generator = torch.Generator().manual_seed(10_000 + job.seed)
+        pred, std = predict(spec, net, data, config.n_draws, generator)
+        metrics = module.evaluate(pred, data, std=std)
+        rows.append(
+            {
+                "task": job.task,
+                "config": job.config,
+                "objective": spec.label,
+                "cond": job.cond,
+                "loss": job.loss,
+                "steps": config.steps,
+                "seed": job.seed,
+                "train_s": train_s,
+                "eval_s": time.perf_counter() - start,
+                "final_loss": sum(history[-50:]) / len(history[-50:]),
+                **metrics,
+            }
+        )
+        preds[spec.label] = {"pred": pred, "std": std}
+    return {"job": job, "rows": rows, "preds": preds}
+
+
+def reference_rows(task: str, config: str, seeds) -> list[dict]:
+    """Rows for predictions needing no training: ``ref:truth`` (the target itself),
+    ``ref:zero`` (0 everywhere) and ``ref:gaussian`` (i.i.d. N(0, rms^2) with the target's
+    rms, seeded per seed): the perfect score and two chance levels of every metric."""
+    module, data = tasks.get(task), task_data(task, config)
+    rms = data.eval_act.square().mean().sqrt()
+    rows = []
+    for seed in seeds:
+        gen = torch.Generator().manual_seed(20_000 + seed)
+        refs = {
+            "ref:truth": data.eval_act,
+            "ref:zero": torch.zeros_like(data.eval_act),
+            "ref:gaussian": rms * torch.randn(data.eval_act.shape, generator=gen),
+        }
+        for label, pred in refs.items():
+            rows.append(
+                {
+                    "task": task,
+                    "config": config,
+                    "objective": label,
+                    "cond": "-",
+                    "loss": "-",
+                    "steps": 0,
+                    "seed": seed,
+                    **module.evaluate(pred, data),
+                }
+            )
+    return rows
+
+
+GROUP_KEYS = ("task", "config", "objective", "cond", "loss", "steps")
+RUN_KEYS = ("seed", "train_s", "eval_s", "final_loss")
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """Mean and standard deviation over seeds of every metric, one row per group of
+    ``GROUP_KEYS``, in first-seen order. Keys ``<metric>_mean``, ``<metric>_std``, ``n``."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in GROUP_KEYS), []).append(row)
+    out = []
+    for key, members in groups.items():
+        summary = dict(zip(GROUP_KEYS, key, strict=True)) | {"n": len(members)}
+        metrics = [k for k in members[0] if k not in GROUP_KEYS and k != "seed"]
+        for metric in metrics:
+            values = [float(m[metric]) for m in members if not math.isnan(float(m[metric]))]
+            summary[f"{metric}_mean"] = statistics.fmean(values) if values else math.nan
+            summary[f"{metric}_std"] = statistics.stdev(values) if len(values) > 1 else 0.0
+        out.append(summary)
+    return out
+
+
+def fmt(mean: float, std: float) -> str:
+    """``"0.0123 ± 0.0004"``, with fewer decimals for large values."""
+    if math.isnan(mean):
+        return "-"
+    digits = 0 if abs(mean) >= 100 else 3 if abs(mean) >= 1 else 4
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def table(summary: list[dict], metrics, show: tuple[str, ...]) -> str:
+    """A plain-text table: one line per summary row, ``metrics`` as mean ± std columns;
+    ``show`` lists the grouping keys that vary and so get their own column."""
+    head = ["objective", *show, *metrics]
+    lines = [
+        [
+            r["objective"],
+            *(str(r[k]) for k in show),
+            *(fmt(r[f"{m}_mean"], r[f"{m}_std"]) for m in metrics),
+        ]
+        for r in summary
+    ]
+    widths = [max(len(x) for x in col) for col in zip(head, *lines, strict=True)]
+    render = [
+        "  ".join(
+            x.ljust(w) if i == 0 else x.rjust(w)
+            for i, (x, w) in enumerate(zip(line, widths, strict=True))
+        )
+        for line in [head, *lines]
+    ]
+    return "\n".join([render[0], "-" * len(render[0]), *render[1:]])
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """Write dict rows (union of keys, first-seen order); floats with 6 significant digits."""
+    keys: list[str] = []
+    for row in rows:
+        keys += [k for k in row if k not in keys]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
+
+
+def plot_steps(summary: list[dict], metrics, title: str, path: Path):
+    """Each metric (mean ± std over seeds) against training steps, one line per objective,
+    conditioning and loss."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
+    lines: dict[tuple, list[dict]] = defaultdict(list)
+    for row in summary:
+        if not row["objective"].startswith("ref:"):
+            lines[(row["objective"], row["cond"], row["loss"])].append(row)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for (objective, cond, loss), rows in lines.items():
+            rows = sorted(rows, key=lambda r: r["steps"])
+            label = objective if len({k[1:] for k in lines}) == 1 else f"{objective} {cond} {loss}"
+            ax.errorbar(
+                [r["steps"] for r in rows],
+                [r[f"{metric}_mean"] for r in rows],
+                yerr=[r[f"{metric}_std"] for r in rows],
+                marker="o",
+                capsize=2,
+                label=label,
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("training steps")
+        ax.set_title(metric)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
