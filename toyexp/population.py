@@ -25,6 +25,7 @@ o in {-0.6, -0.3, 0, 0.3, 0.6}:
 - ``z_std``: mean over the grid of the per-o standard deviation of the output when z ~ N(0, I)
   is fed to a sampler that accepts noise (flow, SF, TSD, MIP); empty otherwise. T2 predicts ~0
   for SF, whose optimum ignores z.
+- ``samples``: (808, 2) pairs (o, a) of the default sampler on the bimodal toy, for the figure.
 - ``unimodal_err``: max over the grid of |mean of the default sampler's output - mu(o)| on the
   unimodal toy (T1-T4: every objective recovers mu(o)).
 """
@@ -130,6 +131,9 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
         z_std = noisy.view(len(GRID), config.n_samples).std(dim=1).mean().item()
     p_plus = (1 + MIXTURE_SLOPE * grid[:, 0]) / 2
 
+    dense = torch.linspace(-1, 1, 101)[:, None].repeat(8, 1)
+    picture = torch.cat([dense, _sample(module, net, dense, gen, hparams)], dim=1)
+
     net = _trained(name, hparams, *unimodal_data(config.n_train, data_gen), config, seed)
     uni = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
     return {
@@ -143,14 +147,44 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
         "sample_std": draws.std(dim=1).mean().item(),
         "z_std": z_std,
         "unimodal_err": (uni.mean(dim=1) - torch.sin(2 * grid[:, 0])).abs().max().item(),
+        "samples": picture,
     }
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """One panel per row: the default sampler's output on the bimodal toy, over its modes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 5, figsize=(15, 8), sharex=True, sharey=True)
+    for ax in axes.flat[len(rows) :]:
+        ax.axis("off")
+    for ax, row in zip(axes.flat, rows, strict=False):
+        ax.axhline(1, c="lightgray", lw=3)
+        ax.axhline(-1, c="lightgray", lw=3)
+        ax.plot([-1, 1], [-MIXTURE_SLOPE, MIXTURE_SLOPE], "k--", lw=1)
+        o, a = row["samples"].T
+        ax.scatter(o, a, s=2, alpha=0.4, c="C0" if row["sample_std"] == 0 else "C3")
+        ax.set_title(row["objective"], fontsize=9)
+        ax.set_ylim(-1.6, 1.6)
+    fig.suptitle(
+        "Default inference on a bimodal a|o (gray: the modes a = ±1; dashed: E[a|o]; "
+        "blue: deterministic, red: stochastic)"
+    )
+    fig.supxlabel("o")
+    fig.supylabel("a")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.population",
         description="Population optima of every objective on a bimodal and a unimodal 1-D toy "
-        "(claims T1-T4). Prints a table and writes population.csv.",
+        "(claims T1-T4). Prints a table and writes population.csv and population.png.",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for data, init and noise")
     parser.add_argument("--out", type=Path, default=Path("toyexp/results"), help="output dir")
@@ -160,12 +194,13 @@ def main(argv: list[str] | None = None) -> None:
     rows = [measure(label, seed=args.seed) for label, _, _ in tqdm(RUNS, desc="objectives")]
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "population.csv"
+    keys = [k for k in rows[0] if k != "samples"]
     with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
+        writer = csv.writer(f)
+        writer.writerow(keys)
         for row in rows:
-            writer.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in row.items()})
-    keys = list(rows[0])
+            writer.writerow([row["objective"], *(f"{row[k]:.4f}" for k in keys[1:])])
+    plot(rows, args.out / "population.png")
     print(" ".join(f"{k:>16s}" if i else f"{k:30s}" for i, k in enumerate(keys)))
     for r in rows:
         print(" ".join(f"{r[k]:16.3f}" if i else f"{r[k]:30s}" for i, k in enumerate(keys)))
