@@ -39,6 +39,85 @@ def _expert(args: argparse.Namespace) -> None:
         )
 
 
+def _threads(args: argparse.Namespace) -> None:
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+
+def _train_config(args: argparse.Namespace):
+    from minipusht.policy import TrainConfig
+
+    defaults = TrainConfig()
+    return TrainConfig(
+        objective=args.objective,
+        variant=args.variant,
+        loss=args.loss,
+        steps=args.steps or defaults.steps,
+        hidden=args.hidden or defaults.hidden,
+        depth=args.depth or defaults.depth,
+        lr=args.lr or defaults.lr,
+        batch_size=args.batch_size or defaults.batch_size,
+        action_frame=args.action_frame or defaults.action_frame,
+    )
+
+
+def _train(args: argparse.Namespace) -> None:
+    from minipusht.train_eval import train
+
+    _threads(args)
+    config = _train_config(args)
+    policy, meta = train(
+        config, args.data, args.seed, progress=not args.quiet, retrain=args.retrain
+    )
+    print(
+        f"{meta['path']}: {config.objective} seed {args.seed}, {policy.n_parameters()} parameters, "
+        f"trained in {meta['train_seconds']:.0f} s, final loss {meta['loss_history'][-1]:.4f}"
+    )
+
+
+def _eval(args: argparse.Namespace) -> None:
+    from minipusht.p1 import rollout_gif
+    from minipusht.train_eval import evaluate, load_checkpoint
+
+    _threads(args)
+    policy, meta = load_checkpoint(args.checkpoint)
+    result = evaluate(
+        policy,
+        args.episodes,
+        args.seed,
+        n_action=args.n_action,
+        nfe=args.nfe,
+        noise=args.noise,
+        record=4 if args.gif else 0,
+        progress=not args.quiet,
+    )
+    print(
+        f"{policy.config.objective} (seed {meta.get('seed')}): success {result['success']:.3f}, "
+        f"mean max score {result['score']:.3f} over {args.episodes} episodes "
+        f"in {result['seconds']:.1f} s"
+    )
+    if args.gif:
+        rollout_gif({str(i): f for i, f in enumerate(result["frames"])}, Path(args.gif))
+        print(f"wrote {args.gif}")
+
+
+def _p1(args: argparse.Namespace) -> None:
+    from minipusht.p1 import run
+
+    _threads(args)
+    run(
+        seeds=tuple(args.seeds),
+        episodes=args.episodes,
+        dataset=args.data,
+        steps=args.steps,
+        ship=args.ship,
+        jobs=args.jobs,
+        progress=not args.quiet,
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m minipusht",
@@ -69,6 +148,71 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_expert)
+
+    from minipusht.policy import ACTION_FRAMES
+    from minipusht.train_eval import DEFAULT_DATA
+    from toyexp.objectives import OBJECTIVES
+
+    p = sub.add_parser(
+        "train",
+        help="train a chunked policy (cached under .cache/minipusht/)",
+        description="Train one objective on a demonstration dataset. Checkpoints are cached by "
+        "(config, dataset checksum, seed): an identical request loads instead of retraining.",
+    )
+    p.add_argument("--objective", choices=list(OBJECTIVES), default="mip")
+    p.add_argument(
+        "--variant", default=None, help="objective variant (residual_regression, mip_nosup)"
+    )
+    p.add_argument("--loss", choices=("l2", "l1"), default="l2")
+    p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="gradient steps (default: TrainConfig)")
+    p.add_argument("--hidden", type=int, default=None)
+    p.add_argument("--depth", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--action-frame", choices=ACTION_FRAMES, default=None)
+    p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
+    p.add_argument("--threads", type=int, default=None, help="torch threads")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser(
+        "eval",
+        help="closed-loop evaluation of a checkpoint",
+        description="Success rate (coverage > 0.95 within 300 steps) and mean max score over "
+        "seeded initial states; all episodes run batched.",
+    )
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="initial states and sampling noise")
+    p.add_argument("--n-action", type=int, default=8, help="actions executed per chunk")
+    p.add_argument("--nfe", type=int, default=None, help="function evaluations (objective default)")
+    p.add_argument("--noise", default=None, help="sampling noise mode (objective default)")
+    p.add_argument("--gif", default=None, help="also write a GIF of the first 4 episodes here")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_eval)
+
+    p = sub.add_parser(
+        "p1",
+        help="claim P1: regression, flow, MIP, straight flow, residual regression x 3 seeds",
+        description="Train (or load) and evaluate the five objectives over three seeds; write "
+        "CSV, bar chart, filmstrip and GIF to minipusht/results/.",
+    )
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--data", default=DEFAULT_DATA)
+    p.add_argument("--steps", type=int, default=None, help="override TrainConfig.steps")
+    p.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy the first seed's checkpoints to minipusht/checkpoints/",
+    )
+    p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_p1)
 
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

@@ -3,7 +3,9 @@
 A dataset is one ``.npz`` file (numpy's compressed archive) holding
 
     states        (T, 5) float64  env state observation before each action
-    actions       (T, 2) float64  the expert's action (PD target) at each step
+    actions       (T, 2) float64  the action executed (PD target) at each step
+    intended      (T, 2) float64  the expert's action before the noisy style's noise (equal
+                                  to ``actions`` for the other styles)
     coverage      (T,)   float64  coverage after each step
     episode_ends  (E,)   int64    cumulative step counts: episode e is rows [ends[e-1], ends[e])
     reset_seeds   (E,)   int64    the ``env.reset(seed=...)`` value of each episode
@@ -32,7 +34,7 @@ from minipusht import ENV_ID
 from minipusht.expert import STYLES, Expert, ExpertConfig, run_episode
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
-ARRAY_KEYS = ("states", "actions", "coverage", "episode_ends", "reset_seeds", "meta")
+ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
 # Tags that keep the seed streams of data collection and evaluation apart.
 DATA_STREAM, EXPERT_STREAM, EVAL_STREAM = 0, 1, 2
 
@@ -48,6 +50,7 @@ class Dataset:
 
     states: np.ndarray
     actions: np.ndarray
+    intended: np.ndarray
     coverage: np.ndarray
     episode_ends: np.ndarray
     reset_seeds: np.ndarray
@@ -58,11 +61,13 @@ class Dataset:
     def n_episodes(self) -> int:
         return len(self.episode_ends)
 
-    def episodes(self):
-        """Yield (states (T_e, 5), actions (T_e, 2)) per episode."""
+    def episodes(self, labels: str = "actions"):
+        """Yield (states (T_e, 5), actions (T_e, 2)) per episode; ``labels="intended"`` gives
+        the expert's noise-free actions instead of the executed ones."""
+        actions = {"actions": self.actions, "intended": self.intended}[labels]
         start = 0
         for end in self.episode_ends:
-            yield self.states[start:end], self.actions[start:end]
+            yield self.states[start:end], actions[start:end]
             start = int(end)
 
 
@@ -70,6 +75,7 @@ def _arrays(ds: Dataset) -> dict[str, np.ndarray]:
     return {
         "states": np.ascontiguousarray(ds.states, dtype=np.float64),
         "actions": np.ascontiguousarray(ds.actions, dtype=np.float64),
+        "intended": np.ascontiguousarray(ds.intended, dtype=np.float64),
         "coverage": np.ascontiguousarray(ds.coverage, dtype=np.float64),
         "episode_ends": np.ascontiguousarray(ds.episode_ends, dtype=np.int64),
         "reset_seeds": np.ascontiguousarray(ds.reset_seeds, dtype=np.int64),
@@ -124,6 +130,7 @@ def load(name_or_path: str | Path) -> Dataset:
     return Dataset(
         states=arrays["states"],
         actions=arrays["actions"],
+        intended=arrays["intended"],
         coverage=arrays["coverage"],
         episode_ends=arrays["episode_ends"],
         reset_seeds=arrays["reset_seeds"],
@@ -180,6 +187,7 @@ def collect(
     return Dataset(
         states=np.concatenate([ep["obs"][:-1] for ep in kept]),
         actions=np.concatenate([ep["actions"] for ep in kept]),
+        intended=np.concatenate([ep["intended"] for ep in kept]),
         coverage=np.concatenate([ep["coverage"] for ep in kept]),
         episode_ends=np.cumsum(lengths),
         reset_seeds=np.array(seeds),

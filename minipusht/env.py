@@ -60,6 +60,12 @@ _BOX_CENTRES = tuple(
 GOAL_AREA = sum((r[1] - r[0]) * (r[3] - r[2]) for r in BOX_RECTS)  # 6300: the boxes do not overlap
 
 
+# The 8 keypoints (box corners) in pymunk's vertex order, bar then stem.
+T_CORNERS = np.array(
+    [tuple(v) for box in (BAR, STEM) for v in pymunk.Poly(None, box).get_vertices()]
+)
+
+
 def block_center_of_gravity() -> tuple[float, float]:
     """Centre of gravity in the block frame: the mean of the two boxes' centroids, (0, 45)."""
     cx = [(r[0] + r[1]) / 2 for r in BOX_RECTS]
@@ -217,9 +223,6 @@ class PushTEnv(gym.Env):
         space.add(block, bar, stem)
 
         self.space, self.agent, self.block = space, agent, block
-        self._keypoint_local = np.array(
-            [tuple(v) for shape in (bar, stem) for v in shape.get_vertices()]
-        )
 
     def _set_state(self, state) -> None:
         """Reference order: agent position, block position, block angle, then one substep.
@@ -318,7 +321,7 @@ class PushTEnv(gym.Env):
         a = self.block.angle
         c, s = math.cos(a), math.sin(a)
         rot = np.array([[c, -s], [s, c]])
-        return self._keypoint_local @ rot.T + np.array([x, y])
+        return T_CORNERS @ rot.T + np.array([x, y])
 
     def _obs(self) -> np.ndarray:
         if self.obs_type == "state":
@@ -390,7 +393,7 @@ def draw_scene(
     wall = ((px <= 5 + WALL_RADIUS) | (px >= 506 - WALL_RADIUS)) & (py >= lo) & (py <= hi)
     wall |= ((py <= 5 + WALL_RADIUS) | (py >= 506 - WALL_RADIUS)) & (px >= lo) & (px <= hi)
     img[wall] = COLORS["wall"]
-    if action is not None:
+    if action is not None and all(0.0 <= a < WORKSPACE for a in action):
         ix, iy = int(action[0] / scale), int(action[1] / scale)
         arm = max(2, size // 48)
         thick = max(0, size // 256)

@@ -7,16 +7,18 @@ by the inelastic-impulse twist (per unit of agent motion along ``f``)
 
     v = J f,  omega = J m / I,  m = (c - cog) x f,  J = 1 / (1/M + m^2 / I),
 
-which the expert uses as a local model of the block's response. Each decision scores every
+which the expert uses as a local model of the block's response. Every step it scores every
 candidate contact (points along the T's outline and directions in the cone of each convex
 corner) by how well its twist points along the pose error, in the metric
 ``V = |e_cog|^2 + L^2 e_angle^2``: a twist ``w`` at the error ``e`` can lower ``V`` by
-``<e, w>^2 / |w|^2`` at best, a fraction ``cos^2`` of it. Among the well-aligned candidates it
-picks the one with the shortest collision-free approach path (a visibility graph around the T
-inflated by the agent's radius), walks there, then pushes by the locally optimal distance
-``<e, w> / |w|^2`` (capped), re-scoring every step and switching contact only when the current
-one has become clearly worse than the best. Everything is recomputed from the true state, so
-the loop corrects the model's errors.
+``<e, w>^2 / |w|^2`` at best, a fraction ``cos^2`` of it. If the agent is at a contact whose
+push is still well aligned it pushes there, with a lead proportional to the locally optimal
+distance ``<e, w> / |w|^2`` (between a floor and a cap); otherwise it heads for the
+well-aligned candidate with the shortest collision-free approach (a visibility graph around
+the T inflated by the agent's radius, followed by pure pursuit). Everything is recomputed
+from the true state, so the loop corrects the model's errors. Its targets are finally
+blended with its previous target (``smoothing``), like a hand that cannot jump: this makes the
+demonstrations much easier to fit (measured: see ``minipusht/results/README.md``).
 
 Styles: "deterministic" (ties broken by a fixed order); "multimodal" (chooses at random among
 near-equally good contacts and approach paths, e.g. which side of the T to go around);
@@ -25,7 +27,6 @@ near-equally good contacts and approach paths, e.g. which side of the T to go ar
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -52,14 +53,20 @@ class ExpertConfig:
     clearance: float = 5.0  # extra distance kept from the block while travelling
     standoff: float = 8.0  # where the approach ends, in front of the contact
     select_ratio: float = 0.7  # candidates within this fraction of the best cos^2 are eligible
-    keep_ratio: float = 0.45  # keep pushing while cos^2 >= keep_ratio * best cos^2
+    keep_ratio: float = 0.3  # keep pushing while cos^2 >= keep_ratio * best cos^2 ...
+    keep_cos2: float = 0.2  # ... and >= this
+    stop_push: float = 0.3  # ... and its optimal push length (pixels) is at least this
+    line_tol: float = 4.0  # the agent is "on" a contact's approach line within this distance
+    lead_floor: float = 6.0  # pixels: the push target stays at least this far ahead ...
+    lead_err: float = 0.5  # ... or this fraction of sqrt(V) when the error is small
     min_cos2: float = 0.15  # never push with a worse alignment than this
     max_push: float = 8.0  # pixels of block motion asked for per control step
     lead: float = 2.0  # target = contact + lead * push (the PD controller lags its target)
-    travel_step: float = 70.0  # carrot distance along the approach path
+    travel_step: float = 25.0  # carrot distance along the approach path
     waypoint_tol: float = 8.0
     edge_spacing: float = 4.0  # spacing of candidate contacts along the outline
     path_ratio: float = 1.3  # multimodal: paths up to this factor of the shortest are eligible
+    smoothing: float = 0.5  # blend of the previous action into the new one (a hand's lag)
     noise_std: float = 4.0  # noisy: action noise in pixels
     pause_prob: float = 0.04  # delayed: probability per step of starting a pause
     pause_max: int = 6  # delayed: a pause lasts 1..pause_max steps
@@ -189,6 +196,20 @@ def _graph_nodes(cfg: ExpertConfig) -> np.ndarray:
 class Expert:
     """Scripted Push-T expert. ``act(env)`` reads the true state from ``env.unwrapped``.
 
+    Apart from the smoothing (which remembers the previous target) the deterministic style
+    is a function of the current state, with no plan carried between steps:
+
+    - push: if the agent is at a candidate contact, or on its approach line, and that push is
+      still well aligned (``cos^2 >= keep``), push there;
+    - travel: otherwise pick, among the well-aligned candidates (``cos^2 >= select_ratio`` x the
+      best), the one with the shortest collision-free approach, and follow that path; from a
+      contact it slides off sideways rather than backing away against its last push.
+
+    Pushing continues down to a lower alignment than the one needed to start a push, so the
+    agent's position relative to the block provides the hysteresis that keeps pushes long.
+    The multimodal style draws its route among near-equal ones when a journey starts and keeps
+    it until the push begins.
+
     Args:
         style: one of ``STYLES``.
         seed: seeds the expert's own ``numpy.random.Generator`` (random choices, noise, pauses).
@@ -216,21 +237,36 @@ class Expert:
         lam = self.cfg.angle_scale**2
         self.twist_norm2 = (self.twist_v**2).sum(1) + lam * self.twist_w**2
         self.nodes = _graph_nodes(self.cfg)
+        # Visibility in the block frame does not depend on the pose: compute it once.
+        radius = AGENT_RADIUS + self.cfg.clearance
+        n = len(self.nodes)
+        self.node_edges = np.full((n, n), np.inf)
+        for i in range(n):
+            for j in range(n):
+                if i != j and _seg_clear(self.nodes[i], self.nodes[j], radius):
+                    self.node_edges[i, j] = float(np.hypot(*(self.nodes[i] - self.nodes[j])))
+        self.node_to_standoff = np.full((n, len(self.standoff)), np.inf)
+        for i in range(n):
+            for k, point in enumerate(self.standoff):
+                if _seg_clear(self.nodes[i], point, radius):
+                    self.node_to_standoff[i, k] = float(np.hypot(*(self.nodes[i] - point)))
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        """Forget the current plan (call at every episode start); optionally reseed."""
+        """Forget the multimodal route choice and pauses (call at episode start); reseed."""
         if seed is not None:
             self.seed = seed
             self.rng = np.random.default_rng(seed)
-        self.target_k: int | None = None
-        self.path: list[np.ndarray] = []  # remaining waypoints (block frame)
+        self.target_k: int | None = None  # the candidate being approached or pushed
         self.pushing = False
+        self.path: list[np.ndarray] = []
+        self.route: tuple[int, list[np.ndarray]] | None = None  # multimodal: committed route
         self.pause_left = 0
+        self.intended: np.ndarray | None = None  # last action before the noisy style's noise
 
     # ------------------------------------------------------------------------------ scoring
-    def _alignment(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        """cos^2 between each candidate's twist and the pose error, and its optimal push length."""
+    def _errors(self, pose) -> tuple[float, float, float]:
+        """Pose error: (e_x, e_y) of the centre of gravity in the block frame, angle error."""
         x, y, a = pose
         c, s = math.cos(a), math.sin(a)
         gx, gy, ga = GOAL_POSE
@@ -238,13 +274,16 @@ class Expert:
         cogx, cogy = self.cog
         ex = (gx + cg * cogx - sg * cogy) - (x + c * cogx - s * cogy)
         ey = (gy + sg * cogx + cg * cogy) - (y + s * cogx + c * cogy)
-        ea = _wrap(ga - a)
-        exl, eyl = c * ex + s * ey, -s * ex + c * ey  # error in the block frame
+        return c * ex + s * ey, -s * ex + c * ey, _wrap(ga - a)
+
+    def _alignment(self, pose) -> tuple[np.ndarray, np.ndarray, float]:
+        """cos^2 of each candidate's twist with the error, its optimal push length, sqrt(V)."""
+        exl, eyl, ea = self._errors(pose)
         lam = self.cfg.angle_scale**2
-        v_err = ex * ex + ey * ey + lam * ea * ea
+        v_err = exl * exl + eyl * eyl + lam * ea * ea
         score = self.twist_v[:, 0] * exl + self.twist_v[:, 1] * eyl + lam * self.twist_w * ea
         cos2 = np.where(score > 0, score**2 / (self.twist_norm2 * max(v_err, 1e-12)), 0.0)
-        return cos2, score / self.twist_norm2
+        return cos2, score / self.twist_norm2, math.sqrt(v_err)
 
     def _feasible(self, pose) -> np.ndarray:
         """Candidates whose agent contact and standoff positions lie inside the action box."""
@@ -254,43 +293,56 @@ class Expert:
         return ok[: len(self.agent_at)] & ok[len(self.agent_at) :]
 
     # ------------------------------------------------------------------------------ planning
-    def _plan(self, start: np.ndarray, goal: np.ndarray, pose) -> tuple[float, list[np.ndarray]]:
-        """Shortest collision-free path (block frame) from start to goal; (inf, []) if none."""
+    def _routes(self, pose, start: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, list]:
+        """Shortest collision-free path lengths from ``start`` to the standoffs ``targets``.
+
+        Returns (lengths (len(targets),), a function giving the waypoints to target index i).
+        Dijkstra over the corner graph (block frame), with the start's visibility checked now.
+        """
         radius = AGENT_RADIUS + self.cfg.clearance
-        node_ok = np.all(
-            (_to_world(pose, self.nodes) >= 0.0) & (_to_world(pose, self.nodes) <= WORKSPACE), 1
-        )
-        pts = [start] + [n for n, ok in zip(self.nodes, node_ok, strict=True) if ok] + [goal]
-        n = len(pts)
-        goal_i = n - 1
-        best = [math.inf] * n
-        prev = [-1] * n
-        best[0] = 0.0
-        heap = [(0.0, 0)]
-        done = [False] * n
-        while heap:
-            d, i = heapq.heappop(heap)
-            if done[i]:
-                continue
-            done[i] = True
-            if i == goal_i:
+        # From a start inside the clearance band (e.g. at a contact), allow first legs that
+        # come no closer to the T than the start already is: the agent slides off sideways
+        # instead of backing away against the direction it was pushing in.
+        start_radius = min(radius, _dist_to_t(*start) - 1.0)
+        world = _to_world(pose, self.nodes)
+        node_ok = np.all((world >= 0.0) & (world <= WORKSPACE), axis=1)
+        n = len(self.nodes)
+        dist = np.full(n, np.inf)
+        prev = np.full(n, -1)
+        for i in range(n):
+            if node_ok[i] and _seg_clear(start, self.nodes[i], start_radius):
+                dist[i] = float(np.hypot(*(self.nodes[i] - start)))
+        done = np.zeros(n, dtype=bool)
+        for _ in range(n):
+            open_ = np.where(done | ~node_ok, np.inf, dist)
+            i = int(np.argmin(open_))
+            if not np.isfinite(open_[i]):
                 break
-            for j in range(1, n):
-                if done[j]:
-                    continue
-                if not _seg_clear(pts[i], pts[j], radius):
-                    continue
-                nd = d + float(math.hypot(*(pts[j] - pts[i])))
-                if nd < best[j]:
-                    best[j], prev[j] = nd, i
-                    heapq.heappush(heap, (nd, j))
-        if not math.isfinite(best[goal_i]):
-            return math.inf, []
-        path, i = [], goal_i
-        while i > 0:
-            path.append(pts[i])
-            i = prev[i]
-        return best[goal_i], path[::-1]
+            done[i] = True
+            relax = dist[i] + self.node_edges[i]
+            better = node_ok & ~done & (relax < dist)
+            dist[better] = relax[better]
+            prev[better] = i
+        via = dist[:, None] + self.node_to_standoff[:, targets]  # (nodes, targets)
+        best_node = np.argmin(via, axis=0)
+        lengths = via[best_node, np.arange(len(targets))]
+        direct = np.array(
+            [_seg_clear(start, self.standoff[k], start_radius) for k in targets], dtype=bool
+        )
+        direct_len = np.hypot(*(self.standoff[targets] - start).T)
+        use_direct = direct & (direct_len <= lengths)
+        lengths = np.where(use_direct, direct_len, lengths)
+
+        def waypoints(i: int) -> list[np.ndarray]:
+            if use_direct[i]:
+                return [self.standoff[targets[i]]]
+            chain, node = [], int(best_node[i])
+            while node >= 0:
+                chain.append(self.nodes[node])
+                node = int(prev[node])
+            return chain[::-1] + [self.standoff[targets[i]]]
+
+        return lengths, waypoints
 
     def _escape(self, agent_l: np.ndarray) -> np.ndarray:
         """A point just outside the inflated T, straight away from the nearest part of the T."""
@@ -307,43 +359,10 @@ class Expert:
                 best_r, best_q = dd, (qx, qy)
         direction = agent_l - np.array(best_q)
         norm = float(np.hypot(*direction))
-        if norm < 1e-6:  # centre inside the T: leave through the nearest side of the cog
+        if norm < 1e-6:  # centre inside the T: leave away from the centre of gravity
             direction = agent_l - self.cog
             norm = float(np.hypot(*direction)) or 1.0
         return agent_l + direction / norm * (radius - d + 1.0)
-
-    def _choose(self, pose, agent_l: np.ndarray, cos2: np.ndarray) -> None:
-        """Pick a contact among the well-aligned ones by approach length; set the path."""
-        feasible = self._feasible(pose) & (cos2 >= self.cfg.min_cos2)
-        if not feasible.any():
-            feasible = self._feasible(pose) & (cos2 > 0)
-        if not feasible.any():
-            self.target_k, self.path = None, []
-            return
-        top = cos2[feasible].max()
-        start = self._escape(agent_l)
-        prefix = [start] if start is not agent_l else []
-        for ratio in (self.cfg.select_ratio, 0.4, 0.0):
-            eligible = np.flatnonzero(feasible & (cos2 >= ratio * top))
-            options = []
-            for k in eligible:
-                length, path = self._plan(start, self.standoff[k], pose)
-                if math.isfinite(length):
-                    options.append((length, int(k), path))
-            if options:
-                break
-        if not options:
-            self.target_k, self.path = None, []
-            return
-        shortest = min(o[0] for o in options)
-        if self.style == "multimodal":
-            pool = [o for o in options if o[0] <= self.cfg.path_ratio * shortest + 20.0]
-            _, k, path = pool[int(self.rng.integers(len(pool)))]
-        else:
-            # Shortest approach; among near-ties prefer the best aligned (deterministic order).
-            pool = [o for o in options if o[0] <= shortest + 10.0]
-            _, k, path = max(pool, key=lambda o: (cos2[o[1]], -o[0], -o[1]))
-        self.target_k, self.path, self.pushing = k, prefix + path, False
 
     # ------------------------------------------------------------------------------ acting
     def act(self, env) -> np.ndarray:
@@ -357,40 +376,104 @@ class Expert:
                 self.pause_left = int(self.rng.integers(1, self.cfg.pause_max + 1))
             if self.pause_left > 0:
                 self.pause_left -= 1
-                return np.clip(agent, 0.0, WORKSPACE)
-        action = self._act(pose, agent)
+                self.intended = np.clip(agent, 0.0, WORKSPACE)
+                return self.intended
+        action = np.clip(self._act(pose, agent), 0.0, WORKSPACE)
+        if self.cfg.smoothing > 0 and self.intended is not None:
+            action = (1 - self.cfg.smoothing) * action + self.cfg.smoothing * self.intended
+        self.intended = action
         if self.style == "noisy":
-            action = action + self.rng.normal(0.0, self.cfg.noise_std, size=2)
-        return np.clip(action, 0.0, WORKSPACE)
+            action = np.clip(
+                action + self.rng.normal(0.0, self.cfg.noise_std, size=2), 0, WORKSPACE
+            )
+        return action
 
     def _act(self, pose, agent: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         agent_l = _to_local(pose, agent[None])[0]
-        cos2, push_len = self._alignment(pose)
-        best = float(cos2.max())
-        k = self.target_k
-        if k is not None and self.pushing:
-            if cos2[k] < max(cfg.keep_ratio * best, cfg.min_cos2 * 0.5) or push_len[k] <= 0:
-                k = None
-        if k is None:
-            self._choose(pose, agent_l, cos2)
-            k = self.target_k
-            if k is None:  # nothing reachable: back off from the block
+        cos2, push_len, err = self._alignment(pose)
+        feasible = self._feasible(pose)
+        best = float(cos2[feasible].max()) if feasible.any() else 0.0
+        # Push: the agent is at a contact (or on its approach line) that is still aligned.
+        on_line = _seg_dist_many(agent_l, self.standoff, self.agent_at) < cfg.line_tol
+        keep = max(cfg.keep_cos2, cfg.keep_ratio * best)
+        pushable = on_line & feasible & (cos2 >= keep) & (push_len >= cfg.stop_push)
+        if pushable.any():
+            k = int(np.flatnonzero(pushable)[np.argmax(cos2[pushable])])
+            self.target_k, self.pushing, self.route = k, True, None
+            floor = min(cfg.lead_floor, cfg.lead_err * err)
+            lead = min(max(cfg.lead * float(push_len[k]), floor), cfg.lead * cfg.max_push)
+            return _to_world(pose, (self.agent_at[k] + self.force[k] * lead)[None])[0]
+        # Travel towards the best reachable well-aligned contact.
+        self.pushing = False
+        if self.route is not None and self.style == "multimodal":
+            k, path = self.route
+        else:
+            eligible = np.flatnonzero(
+                feasible & (cos2 >= max(cfg.select_ratio * best, cfg.min_cos2))
+            )
+            if len(eligible) == 0:
+                eligible = np.flatnonzero(feasible & (cos2 > 0))
+            if len(eligible) == 0:  # nothing to do from here: back off from the block
+                self.target_k = None
                 return _to_world(pose, self._escape(agent_l)[None])[0]
-        if not self.pushing:
-            while self.path and np.hypot(*(self.path[0] - agent_l)) < cfg.waypoint_tol:
-                self.path.pop(0)
-            if self.path:
-                goal = self.path[0]
-                step = goal - agent_l
-                dist = float(np.hypot(*step))
-                if dist > cfg.travel_step:
-                    goal = agent_l + step / dist * cfg.travel_step
-                return _to_world(pose, goal[None])[0]
-            self.pushing = True
-        push = min(float(push_len[k]), cfg.max_push)
-        goal = self.agent_at[k] + self.force[k] * (cfg.lead * push)
-        return _to_world(pose, goal[None])[0]
+            overlapping = _dist_to_t(*agent_l) < AGENT_RADIUS - 1.0
+            start = self._escape(agent_l) if overlapping else agent_l
+            lengths, waypoints = self._routes(pose, start, eligible)
+            lengths = lengths + float(np.hypot(*(start - agent_l)))
+            if not np.isfinite(lengths).any():
+                self.target_k = None
+                return _to_world(pose, start[None])[0]
+            shortest = float(lengths.min())
+            if self.style == "multimodal":
+                pool = np.flatnonzero(lengths <= cfg.path_ratio * shortest + 20.0)
+                i = int(pool[self.rng.integers(len(pool))])
+            else:
+                # Shortest approach; among near-ties the best aligned, then the lowest index.
+                pool = np.flatnonzero(lengths <= shortest + 10.0)
+                i = int(pool[np.lexsort((pool, -lengths[pool], -cos2[eligible[pool]]))[0]])
+            k = int(eligible[i])
+            path = ([start] if start is not agent_l else []) + waypoints(i)
+            if self.style == "multimodal":
+                self.route = (k, path)
+        self.target_k = k
+        while path and (
+            np.hypot(*(path[0] - agent_l)) < cfg.waypoint_tol
+            or (len(path) > 1 and _passed(agent_l, path[0], path[1], cfg.waypoint_tol))
+        ):
+            path.pop(0)
+        self.path = path
+        if not path:  # at the standoff: go in along the approach line
+            self.route = None
+            return _to_world(pose, self.agent_at[k][None])[0]
+        return _to_world(pose, _pursuit(agent_l, path, cfg.travel_step)[None])[0]
+
+
+def _seg_dist_many(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from point p (2,) to each segment a[i]-b[i] ((K, 2) arrays)."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    return np.hypot(*(p - closest).T)
+
+
+def _passed(point: np.ndarray, a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """True once ``point`` is on the segment a-b (within ``tol``), past waypoint ``a``."""
+    ahead = float(np.dot(point - a, b - a)) > 0.0
+    return ahead and _point_seg_dist(*point, *a, *b) < tol
+
+
+def _pursuit(start: np.ndarray, path: list[np.ndarray], distance: float) -> np.ndarray:
+    """The point ``distance`` along the polyline start -> path[0] -> path[1] ... (or its end)."""
+    here = start
+    for waypoint in path:
+        seg = waypoint - here
+        length = float(np.hypot(*seg))
+        if length >= distance:
+            return here + seg * (distance / length)
+        distance -= length
+        here = waypoint
+    return here
 
 
 def _to_world(pose, pts: np.ndarray) -> np.ndarray:
@@ -409,12 +492,13 @@ def _to_local(pose, pts: np.ndarray) -> np.ndarray:
 def run_episode(env, expert: Expert, seed: int, max_steps: int | None = None) -> dict:
     """Roll the expert out from ``env.reset(seed=seed)``.
 
-    Returns dict with ``obs`` (T+1, obs_dim), ``actions`` (T, 2), ``coverage`` (T,),
-    ``success`` (bool), ``steps`` (int). Stops at success or the env's time limit.
+    Returns dict with ``obs`` (T+1, obs_dim), ``actions`` (T, 2) as executed, ``intended``
+    (T, 2) the expert's actions before the noisy style's noise, ``coverage`` (T,), ``success``
+    (bool), ``steps`` (int). Stops at success or the env's time limit.
     """
     obs, _ = env.reset(seed=seed)
     expert.reset()
-    observations, actions, coverages = [obs], [], []
+    observations, actions, intended, coverages = [obs], [], [], []
     success = False
     t = 0
     while True:
@@ -422,6 +506,7 @@ def run_episode(env, expert: Expert, seed: int, max_steps: int | None = None) ->
         obs, _, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)
+        intended.append(expert.intended)
         coverages.append(info["coverage"])
         t += 1
         if terminated or truncated or (max_steps is not None and t >= max_steps):
@@ -430,6 +515,7 @@ def run_episode(env, expert: Expert, seed: int, max_steps: int | None = None) ->
     return {
         "obs": np.array(observations),
         "actions": np.array(actions),
+        "intended": np.array(intended),
         "coverage": np.array(coverages),
         "success": success,
         "steps": t,

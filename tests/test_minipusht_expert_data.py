@@ -30,6 +30,15 @@ def test_multimodal_expert_varies_with_its_seed_and_deterministic_does_not():
     assert paths["multimodal"] > 20.0  # pixels: a different route, not rounding
 
 
+def test_noisy_style_records_the_noise_free_action():
+    env = gym.make(ENV_ID)
+    episode = run_episode(env, Expert("noisy", seed=0), seed=5, max_steps=30)
+    noise = episode["actions"] - episode["intended"]
+    assert 1.0 < np.abs(noise).mean() < 10.0  # noise_std = 4 px (clipping at the box aside)
+    clean = run_episode(env, Expert("deterministic", seed=0), seed=5, max_steps=30)
+    np.testing.assert_array_equal(clean["actions"], clean["intended"])
+
+
 def test_invalid_style():
     with pytest.raises(ValueError, match="deterministic"):
         Expert("clumsy")
@@ -38,7 +47,7 @@ def test_invalid_style():
 def test_collect_is_reproducible_and_checksum_detects_tampering(tmp_path):
     first = data.collect("multimodal", 2, seed=5, progress=False)
     second = data.collect("multimodal", 2, seed=5, progress=False)
-    for key in ("states", "actions", "coverage", "episode_ends", "reset_seeds"):
+    for key in ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds"):
         np.testing.assert_array_equal(getattr(first, key), getattr(second, key))
     path = tmp_path / "demo.npz"
     digest = data.save(first, path)

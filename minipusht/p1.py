@@ -1,0 +1,241 @@
+"""Claim P1: on state-based Push-T, regression, flow and MIP perform about the same.
+
+    python -m minipusht p1            # trains (or loads) 5 objectives x 3 seeds, evaluates each
+
+Every policy: the default ``TrainConfig`` (keypoint observations, history 2, chunk 16, execute
+8) on the shipped deterministic demonstrations; 100 evaluation episodes from the same 100
+initial states (``data.eval_reset_seeds(0, 100)``) for every policy, so that differences come
+from the policies, not from the draw of initial states. Flow is sampled with 9 Euler steps from
+Gaussian noise (its default), the others with their defaults. Writes to ``minipusht/results/``:
+``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
+``p1.png`` (bar chart), ``p1_filmstrip.png`` and ``p1_rollouts.gif`` (the first evaluation
+episode of each objective's seed-0 policy).
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from minipusht.policy import TrainConfig
+from minipusht.train_eval import DEFAULT_DATA, SHIPPED_DIR, evaluate, train
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
+NFE = {"flow": 9}
+# Appendix state-based Push-T table of the paper: (best range, average range) of success.
+PAPER = {
+    "flow": "0.91-0.98 / 0.89-0.95",
+    "regression": "0.92-0.95 / 0.83-0.89",
+    "mip": "0.94-0.97 / 0.92-0.95",
+}
+
+
+def _one(task: tuple) -> dict:
+    """Train (or load) and evaluate one (objective, seed); a top-level function for workers."""
+    objective, seed, episodes, dataset, steps, progress, threads = task
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    config = TrainConfig(objective=objective)
+    if steps is not None:
+        config = TrainConfig(objective=objective, steps=steps)
+    policy, meta = train(config, dataset, seed, progress=progress)
+    result = evaluate(policy, episodes, seed=0, nfe=NFE.get(objective), progress=progress)
+    return {
+        "objective": objective,
+        "seed": seed,
+        "success": result["success"],
+        "score": round(result["score"], 4),
+        "mean_steps": float(result["steps"].mean()),
+        "nfe": NFE.get(objective, ""),
+        "train_seconds": round(float(meta["train_seconds"]), 1),
+        "eval_seconds": round(result["seconds"], 1),
+        "checkpoint": meta["path"],
+    }
+
+
+def run(
+    seeds=(0, 1, 2),
+    episodes: int = 100,
+    dataset: str = DEFAULT_DATA,
+    steps: int | None = None,
+    out_dir: Path = RESULTS_DIR,
+    ship: bool = False,
+    jobs: int = 1,
+    progress: bool = True,
+) -> list[dict]:
+    """Train/evaluate every (objective, seed); write the CSVs and figures; return the rows.
+
+    ``jobs > 1`` runs that many (objective, seed) pairs at once in worker processes with one
+    torch thread each (training times in the CSV are then per process, on a shared CPU).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    threads = 1 if jobs > 1 else None
+    tasks = [
+        (objective, seed, episodes, dataset, steps, progress and jobs == 1, threads)
+        for objective in OBJECTIVES
+        for seed in seeds
+    ]
+    if jobs > 1:
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            rows = []
+            for row in pool.imap(_one, tasks):
+                rows.append(row)
+                _report(row)
+    else:
+        rows = []
+        for task in tasks:
+            rows.append(_one(task))
+            _report(rows[-1])
+    for row in rows:
+        path = Path(row["checkpoint"])
+        # Only the first seed's checkpoints ship (float16, ~0.5 MB each); the others stay in
+        # the cache and are retrained by this command if absent.
+        if ship and row["seed"] == seeds[0] and path.parent != SHIPPED_DIR:
+            SHIPPED_DIR.mkdir(parents=True, exist_ok=True)
+            shutil.copy(path, SHIPPED_DIR / path.name)
+        row["checkpoint"] = path.name
+    # Rollouts for the figures: the seed-0 policy of each objective from the first initial state.
+    films = {}
+    for objective in OBJECTIVES:
+        config = TrainConfig(objective=objective)
+        if steps is not None:
+            config = TrainConfig(objective=objective, steps=steps)
+        policy, _ = train(config, dataset, seeds[0], progress=False)
+        result = evaluate(
+            policy, 1, seed=0, nfe=NFE.get(objective), record=1, record_every=2, progress=False
+        )
+        films[objective] = result["frames"][0]
+    summary = summarise(rows)
+    _write_csv(out_dir / "p1_runs.csv", rows)
+    _write_csv(out_dir / "p1_summary.csv", summary)
+    plot_bars(summary, rows, out_dir / "p1.png")
+    filmstrip(films, out_dir / "p1_filmstrip.png")
+    rollout_gif(films, out_dir / "p1_rollouts.gif")
+    print(f"wall time {time.perf_counter() - start:.0f} s; results in {out_dir}")
+    for row in summary:
+        print(
+            f"{row['objective']:20s} success {row['success_mean']:.3f} ± {row['success_std']:.3f}"
+            f"  score {row['score_mean']:.3f} ± {row['score_std']:.3f}"
+        )
+    return rows
+
+
+def _report(row: dict) -> None:
+    print(
+        f"{row['objective']:20s} seed {row['seed']}: success {row['success']:.2f} "
+        f"score {row['score']:.3f} (train {row['train_seconds']:.0f} s, "
+        f"eval {row['eval_seconds']:.0f} s)",
+        flush=True,
+    )
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Mean and sample standard deviation (ddof=1) over seeds, per objective."""
+    out = []
+    for objective in dict.fromkeys(r["objective"] for r in rows):
+        mine = [r for r in rows if r["objective"] == objective]
+        success = np.array([r["success"] for r in mine])
+        score = np.array([r["score"] for r in mine])
+        ddof = 1 if len(mine) > 1 else 0
+        out.append(
+            {
+                "objective": objective,
+                "seeds": len(mine),
+                "success_mean": round(float(success.mean()), 4),
+                "success_std": round(float(success.std(ddof=ddof)), 4),
+                "score_mean": round(float(score.mean()), 4),
+                "score_std": round(float(score.std(ddof=ddof)), 4),
+                "train_seconds_mean": round(float(np.mean([r["train_seconds"] for r in mine])), 1),
+                "paper_success_best_avg": PAPER.get(objective, ""),
+            }
+        )
+    return out
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [r["objective"] for r in summary]
+    x = np.arange(len(names))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, key, title in (
+        (axes[0], "success", "success rate"),
+        (axes[1], "score", "mean max score"),
+    ):
+        means = [r[f"{key}_mean"] for r in summary]
+        stds = [r[f"{key}_std"] for r in summary]
+        ax.bar(x, means, yerr=stds, capsize=4, color="#8fb3d9", edgecolor="#33577a")
+        for i, name in enumerate(names):
+            values = [r[key] for r in rows if r["objective"] == name]
+            ax.plot(np.full(len(values), i), values, "k.", ms=5)
+        ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_title(f"Push-T (state), {title}: mean ± std over seeds, dots = seeds", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def filmstrip(films: dict[str, list[np.ndarray]], path: Path, columns: int = 6) -> None:
+    """One row per objective: frames evenly spaced from the first to the last step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not films:
+        return
+    fig, axes = plt.subplots(len(films), columns, figsize=(1.6 * columns, 1.7 * len(films)))
+    axes = np.atleast_2d(axes)
+    for row, (name, frames) in enumerate(films.items()):
+        picks = np.linspace(0, len(frames) - 1, columns).round().astype(int)
+        for col, k in enumerate(picks):
+            ax = axes[row, col]
+            ax.imshow(frames[k])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"t={k}", fontsize=7)
+            if col == 0:
+                ax.set_ylabel(name.replace("_", "\n"), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def rollout_gif(films: dict[str, list[np.ndarray]], path: Path, size: int = 128) -> None:
+    """Side-by-side GIF of the recorded episodes (each holds its last frame once finished)."""
+    from PIL import Image  # a matplotlib dependency
+
+    if not films:
+        return
+    length = max(len(f) for f in films.values())
+    step = max(length // 100, 1)
+    images = []
+    for t in range(0, length, step):
+        row = [frames[min(t, len(frames) - 1)] for frames in films.values()]
+        strip = np.concatenate(
+            [np.asarray(Image.fromarray(f).resize((size, size))) for f in row], axis=1
+        )
+        images.append(Image.fromarray(strip))
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100 * step, loop=0)

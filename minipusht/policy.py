@@ -1,0 +1,246 @@
+"""Chunked policies on Push-T: any toyexp objective behind one observation/action wrapper.
+
+The setting is Diffusion Policy's for Push-T: the policy sees the last ``n_obs = 2``
+observations (flattened), predicts a chunk of ``horizon = 16`` future actions, and the first
+``n_action = 8`` of them are executed before it is queried again. Observations are the T's 8
+corners plus the agent position (``"keypoints"``, 18 numbers, as in Diffusion Policy's
+low-dimensional Push-T), computed from the env's state; observations and actions are scaled
+to [-1, 1] per dimension with the training data's min and max.
+
+Training samples: at every step ``t`` of every demonstration, obs = features of states
+``t-1, t`` (the first is repeated at ``t = 0``) and act = actions ``t .. t+15`` (the last
+action of the episode is repeated past its end).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+import torch
+
+from minipusht.env import GOAL_POSE, T_CORNERS
+from toyexp import objectives
+from toyexp.nets import ConditionalMLP
+
+OBS_FEATURES = ("keypoints", "state", "block")
+FEATURE_DIMS = {"keypoints": 18, "state": 5, "block": 6}
+# "absolute": actions are PD targets in pixels; "relative": targets minus the agent's current
+# position; "block": targets in the block's frame at the time of the prediction.
+ACTION_FRAMES = ("absolute", "relative", "block")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that determines a trained network (the checkpoint cache key hashes it).
+
+    ``variant`` is passed to objectives that have one (``residual_regression``: "main" or
+    "appendix"; ``mip_nosup``: "printed" or "end_to_end"); ``loss`` is the norm ("l2"/"l1").
+    """
+
+    objective: str = "mip"
+    variant: str | None = None
+    loss: str = "l2"
+    obs: str = "keypoints"
+    n_obs: int = 2
+    horizon: int = 16
+    hidden: int = 128
+    depth: int = 3
+    cond: str = "film"
+    steps: int = 20_000
+    batch_size: int = 256
+    lr: float = 1e-3
+    ema: float | None = None
+    action_frame: str = "absolute"
+    labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
+
+    def objective_kwargs(self) -> dict:
+        return {} if self.variant is None else {"variant": self.variant}
+
+    @classmethod
+    def from_dict(cls, values: dict) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+
+def features(states: np.ndarray, kind: str = "keypoints") -> np.ndarray:
+    """Policy features of env states ``(..., 5)``.
+
+    - ``"keypoints"`` (18): the T's 8 box corners (x, y interleaved) then the agent position, as
+      in ``PushTEnv(obs_type="keypoints")``;
+    - ``"state"`` (5): the state itself;
+    - ``"block"`` (6): the same information in the block's frame: the agent position, then the
+      goal pose (origin x, y, cos and sin of the angle) relative to the block.
+    """
+    if kind == "state":
+        return np.asarray(states, dtype=np.float64)
+    if kind == "block":
+        states = np.asarray(states, dtype=np.float64)
+        agent = to_block_frame(states, states[..., :2])
+        gx, gy, ga = GOAL_POSE
+        goal = to_block_frame(states, np.broadcast_to([gx, gy], states[..., :2].shape))
+        rel = ga - states[..., 4:5]
+        return np.concatenate([agent, goal, np.cos(rel), np.sin(rel)], axis=-1)
+    if kind != "keypoints":
+        raise ValueError(f"unknown features {kind!r}; valid: {', '.join(OBS_FEATURES)}")
+    states = np.asarray(states, dtype=np.float64)
+    c, s = np.cos(states[..., 4:5]), np.sin(states[..., 4:5])
+    u, v = T_CORNERS[:, 0], T_CORNERS[:, 1]
+    x = states[..., 2:3] + c * u - s * v
+    y = states[..., 3:4] + s * u + c * v
+    corners = np.stack([x, y], axis=-1).reshape(*states.shape[:-1], 16)
+    return np.concatenate([corners, states[..., :2]], axis=-1)
+
+
+def to_block_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """World points ``(..., [H,] 2)`` into the frame of the block pose in ``states (..., 5)``."""
+    extra = points.ndim - states.ndim
+    x = states[..., 2].reshape(states.shape[:-1] + (1,) * extra)
+    y = states[..., 3].reshape(x.shape)
+    a = states[..., 4].reshape(x.shape)
+    c, s = np.cos(a), np.sin(a)
+    dx, dy = points[..., 0] - x, points[..., 1] - y
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
+def from_block_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Inverse of ``to_block_frame``."""
+    extra = points.ndim - states.ndim
+    x = states[..., 2].reshape(states.shape[:-1] + (1,) * extra)
+    y = states[..., 3].reshape(x.shape)
+    a = states[..., 4].reshape(x.shape)
+    c, s = np.cos(a), np.sin(a)
+    u, v = points[..., 0], points[..., 1]
+    return np.stack([x + c * u - s * v, y + s * u + c * v], axis=-1)
+
+
+@dataclass
+class Normaliser:
+    """Per-dimension affine map of [low, high] onto [-1, 1] (constant dimensions pass through)."""
+
+    low: np.ndarray
+    high: np.ndarray
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> Normaliser:
+        flat = x.reshape(-1, x.shape[-1])
+        return cls(flat.min(0), flat.max(0))
+
+    def _scale(self) -> np.ndarray:
+        span = self.high - self.low
+        return np.where(span > 1e-6, span / 2, 1.0)
+
+    def encode(self, x: np.ndarray) -> np.ndarray:
+        return (x - (self.low + self.high) / 2) / self._scale()
+
+    def decode(self, y: np.ndarray) -> np.ndarray:
+        return y * self._scale() + (self.low + self.high) / 2
+
+
+def make_samples(episodes, cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(obs (N, n_obs, D) raw features, act (N, horizon, 2) raw actions) from demonstrations.
+
+    ``episodes`` yields (states (T, 5), actions (T, 2)) pairs (``Dataset.episodes()``).
+    """
+    obs, act = [], []
+    for states, actions in episodes:
+        feats = features(states, cfg.obs)
+        steps = len(actions)
+        t = np.arange(steps)
+        hist = np.clip(t[:, None] + np.arange(1 - cfg.n_obs, 1)[None, :], 0, steps - 1)
+        future = np.clip(t[:, None] + np.arange(cfg.horizon)[None, :], 0, steps - 1)
+        obs.append(feats[hist])
+        chunk = actions[future]
+        if cfg.action_frame == "relative":
+            chunk = chunk - states[:, None, :2]
+        elif cfg.action_frame == "block":
+            chunk = to_block_frame(states, chunk)
+        act.append(chunk)
+    return np.concatenate(obs), np.concatenate(act)
+
+
+class ChunkPolicy:
+    """A trained network plus its normalisers; ``predict`` maps state histories to chunks.
+
+    Args:
+        config: the training config (objective, network shape, ...).
+        net: a ``ConditionalMLP`` with ``obs_dim = n_obs * D`` and ``act_shape = (horizon, 2)``.
+        obs_norm, act_norm: the ``Normaliser`` of the features and of the actions.
+    """
+
+    def __init__(self, config: TrainConfig, net, obs_norm: Normaliser, act_norm: Normaliser):
+        self.config = config
+        self.net = net.eval()
+        self.obs_norm = obs_norm
+        self.act_norm = act_norm
+        self.objective = objectives.get(config.objective)
+
+    @staticmethod
+    def build_net(config: TrainConfig) -> ConditionalMLP:
+        return ConditionalMLP(
+            config.n_obs * FEATURE_DIMS[config.obs],
+            (config.horizon, 2),
+            hidden=config.hidden,
+            depth=config.depth,
+            cond=config.cond,
+        )
+
+    def encode_obs(self, obs_features: np.ndarray) -> torch.Tensor:
+        """(B, n_obs, D) raw features -> (B, n_obs * D) normalised float32 tensor."""
+        x = self.obs_norm.encode(obs_features).reshape(len(obs_features), -1)
+        return torch.as_tensor(x, dtype=torch.float32)
+
+    @torch.no_grad()
+    def predict(
+        self,
+        state_history: np.ndarray,
+        *,
+        nfe: int | None = None,
+        noise: str | None = None,
+        generator: torch.Generator | None = None,
+    ) -> np.ndarray:
+        """(B, n_obs, 5) env states (oldest first) -> (B, horizon, 2) actions in pixels.
+
+        ``nfe`` and ``noise`` are the objective's sampling options (its defaults when None).
+        """
+        obs = self.encode_obs(features(state_history, self.config.obs))
+        sample = self.objective.sample(
+            self.net,
+            obs,
+            (self.config.horizon, 2),
+            nfe=nfe,
+            noise=noise,
+            generator=generator,
+            **self.config.objective_kwargs(),
+        )
+        chunk = self.act_norm.decode(sample.double().numpy())
+        latest = np.asarray(state_history)[:, -1]
+        if self.config.action_frame == "relative":
+            chunk = chunk + latest[:, None, :2]
+        elif self.config.action_frame == "block":
+            chunk = from_block_frame(latest, chunk)
+        return chunk
+
+    # ------------------------------------------------------------------------ checkpoints
+    def state(self, **extra) -> dict:
+        """A ``torch.save``-able dict; weights are stored as float16 to keep files small."""
+        return {
+            "config": asdict(self.config),
+            "weights": {k: v.half() for k, v in self.net.state_dict().items()},
+            "obs_norm": [self.obs_norm.low.tolist(), self.obs_norm.high.tolist()],
+            "act_norm": [self.act_norm.low.tolist(), self.act_norm.high.tolist()],
+            **extra,
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> ChunkPolicy:
+        config = TrainConfig.from_dict(state["config"])
+        net = cls.build_net(config)
+        net.load_state_dict({k: v.float() for k, v in state["weights"].items()})
+        obs_norm = Normaliser(*(np.array(a) for a in state["obs_norm"]))
+        act_norm = Normaliser(*(np.array(a) for a in state["act_norm"]))
+        return cls(config, net, obs_norm, act_norm)
+
+    def n_parameters(self) -> int:
+        return sum(math.prod(p.shape) for p in self.net.parameters())

@@ -1,0 +1,220 @@
+"""Train chunked policies (cached) and evaluate them in closed loop on Push-T.
+
+    policy, info = train(TrainConfig(objective="mip"), "deterministic_s0_n200", seed=0)
+    result = evaluate(policy, episodes=100, seed=0)   # success rate, mean max score
+
+Checkpoints are keyed by a hash of (TrainConfig, dataset checksum, seed): ``train`` loads a
+shipped one from ``minipusht/checkpoints/`` or a cached one from ``.cache/minipusht/`` when it
+exists and trains (then caches) otherwise, so later studies reuse networks instead of
+retraining. Evaluation always runs the weights as stored (float16, see ``ChunkPolicy.state``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from minipusht import ENV_ID, data
+from minipusht.env import WORKSPACE
+from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, make_samples
+from toyexp.train import fit
+
+ROOT = Path(__file__).resolve().parent
+SHIPPED_DIR = ROOT / "checkpoints"
+CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
+DEFAULT_DATA = "deterministic_s0_n200"
+
+
+def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
+    """16 hex digits identifying a training run."""
+    blob = json.dumps(
+        {"config": asdict(config), "data": dataset_sha256, "seed": seed}, sort_keys=True
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def checkpoint_name(config: TrainConfig, key: str) -> str:
+    variant = f"-{config.variant}" if config.variant else ""
+    return f"{config.objective}{variant}-{config.loss}-{key}.pt"
+
+
+def find_checkpoint(config: TrainConfig, dataset_sha256: str, seed: int) -> Path | None:
+    name = checkpoint_name(config, cache_key(config, dataset_sha256, seed))
+    for folder in (SHIPPED_DIR, CACHE_DIR):
+        if (folder / name).exists():
+            return folder / name
+    return None
+
+
+def load_checkpoint(path: str | Path) -> tuple[ChunkPolicy, dict]:
+    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...)."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    meta = {k: v for k, v in state.items() if k not in ("weights",)}
+    return ChunkPolicy.from_state(state), meta
+
+
+def train(
+    config: TrainConfig,
+    dataset: str = DEFAULT_DATA,
+    seed: int = 0,
+    *,
+    progress: bool = True,
+    retrain: bool = False,
+) -> tuple[ChunkPolicy, dict]:
+    """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
+
+    Loads the matching checkpoint when there is one (unless ``retrain``); otherwise trains with
+    ``toyexp.train.fit`` (``torch.manual_seed(seed)`` for the initialisation, ``seed`` for the
+    batches and noise), writes the checkpoint to ``.cache/minipusht/`` and reloads it.
+    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``.
+    """
+    ds = data.load(dataset)
+    existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
+    if existing is not None:
+        policy, meta = load_checkpoint(existing)
+        meta["path"] = str(existing)
+        return policy, meta
+    obs, act = make_samples(ds.episodes(config.labels), config)
+    obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
+    obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
+    act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
+    torch.manual_seed(seed)
+    net = ChunkPolicy.build_net(config)
+    start = time.perf_counter()
+    history = fit(
+        config.objective,
+        net,
+        obs_t,
+        act_t,
+        steps=config.steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=seed,
+        ema=config.ema,
+        progress=progress,
+        norm=config.loss,
+        **config.objective_kwargs(),
+    )
+    seconds = time.perf_counter() - start
+    policy = ChunkPolicy(config, net, obs_norm, act_norm)
+    key = cache_key(config, ds.sha256, seed)
+    path = CACHE_DIR / checkpoint_name(config, key)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
+    torch.save(
+        policy.state(
+            seed=seed,
+            dataset=str(ds.meta.get("style")),
+            dataset_sha256=ds.sha256,
+            key=key,
+            train_seconds=seconds,
+            loss_history=[
+                float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
+            ],
+            n_samples=len(obs),
+        ),
+        path,
+    )
+    policy, meta = load_checkpoint(path)
+    meta["path"] = str(path)
+    return policy, meta
+
+
+def evaluate(
+    policy: ChunkPolicy,
+    episodes: int = 100,
+    seed: int = 0,
+    *,
+    n_action: int = 8,
+    nfe: int | None = None,
+    noise: str | None = None,
+    record: int = 0,
+    record_every: int = 1,
+    reset_seeds: list[int] | None = None,
+    progress: bool = True,
+) -> dict:
+    """Closed-loop evaluation from ``data.eval_reset_seeds(seed, episodes)``, all episodes batched.
+
+    ``reset_seeds`` overrides the initial states (e.g. a dataset's ``reset_seeds``).
+    Every env steps in lock step, so one network call serves all unfinished episodes at each
+    re-planning point (every ``n_action`` steps). Sampling noise comes from
+    ``torch.Generator().manual_seed(seed)``.
+
+    Returns dict with ``success`` (fraction with coverage > 0.95 within 300 steps), ``score``
+    (mean over episodes of the maximum reward), per-episode arrays ``successes``, ``max_reward``,
+    ``steps``, ``seconds``, and ``frames`` (list of ``record`` lists of RGB frames, every
+    ``record_every`` steps, for the first episodes).
+    """
+    n_obs = policy.config.n_obs
+    horizon = policy.config.horizon
+    if not 1 <= n_action <= horizon:
+        raise ValueError(f"n_action must be in [1, {horizon}], got {n_action}")
+    envs = [gym.make(ENV_ID) for _ in range(episodes)]
+    generator = torch.Generator().manual_seed(seed)
+    seeds = data.eval_reset_seeds(seed, episodes) if reset_seeds is None else list(reset_seeds)
+    if len(seeds) != episodes:
+        raise ValueError(f"need {episodes} reset seeds, got {len(seeds)}")
+    history = np.zeros((episodes, n_obs, 5))
+    for i, (env, reset_seed) in enumerate(zip(envs, seeds, strict=True)):
+        obs, _ = env.reset(seed=reset_seed)
+        history[i] = obs
+    active = np.ones(episodes, dtype=bool)
+    success = np.zeros(episodes, dtype=bool)
+    max_reward = np.zeros(episodes)
+    steps = np.zeros(episodes, dtype=int)
+    frames = [[env.render()] for env in envs[:record]]
+    start = time.perf_counter()
+    bar = tqdm(total=episodes, desc=f"eval {policy.config.objective}", disable=not progress)
+    while active.any():
+        idx = np.flatnonzero(active)
+        chunks = policy.predict(history[idx], nfe=nfe, noise=noise, generator=generator)
+        chunks = np.clip(chunks, 0.0, WORKSPACE)  # the action box; the env itself does not clip
+        for j, i in enumerate(idx):
+            env = envs[i]
+            for action in chunks[j, :n_action]:
+                obs, reward, terminated, truncated, _ = env.step(action)
+                steps[i] += 1
+                max_reward[i] = max(max_reward[i], reward)
+                history[i] = np.concatenate([history[i, 1:], obs[None]])
+                if i < record and steps[i] % record_every == 0:
+                    frames[i].append(env.render())
+                if terminated or truncated:
+                    success[i] = terminated
+                    active[i] = False
+                    bar.update(1)
+                    break
+        bar.set_postfix(success=f"{success.sum()}/{episodes - active.sum()}")
+    bar.close()
+    for env in envs:
+        env.close()
+    return {
+        "success": float(success.mean()),
+        "score": float(max_reward.mean()),
+        "successes": success,
+        "max_reward": max_reward,
+        "steps": steps,
+        "seconds": time.perf_counter() - start,
+        "frames": frames,
+    }
+
+
+def bench_policy(quick: bool = False) -> dict[str, float]:
+    """Seconds to train one fresh (uncached) policy per objective and to evaluate 100 episodes."""
+    out = {}
+    steps = 500 if quick else TrainConfig().steps
+    for objective in ("regression", "mip", "flow"):
+        config = TrainConfig(objective=objective, steps=steps)
+        policy, meta = train(config, DEFAULT_DATA, seed=12345, progress=False, retrain=True)
+        Path(meta["path"]).unlink()  # a benchmark run, not a result
+        out[f"train_{objective}_{steps}_steps_s"] = meta["train_seconds"]
+        result = evaluate(policy, episodes=20 if quick else 100, seed=0, progress=False)
+        out[f"eval_{objective}_{20 if quick else 100}_episodes_s"] = result["seconds"]
+    return out

@@ -1,0 +1,116 @@
+"""Chunked policies: sample construction, frames, checkpoints, a tiny train + eval end to end."""
+
+import numpy as np
+import pytest
+import torch
+
+from minipusht import data
+from minipusht import train_eval as te
+from minipusht.env import PushTEnv
+from minipusht.policy import (
+    ChunkPolicy,
+    TrainConfig,
+    features,
+    from_block_frame,
+    make_samples,
+    to_block_frame,
+)
+
+
+def test_keypoint_features_match_the_env():
+    env = PushTEnv(obs_type="keypoints")
+    obs, _ = env.reset(seed=4)
+    state_env = PushTEnv()
+    state_obs, _ = state_env.reset(seed=4)
+    np.testing.assert_allclose(features(state_obs, "keypoints"), obs, atol=1e-9)
+
+
+def test_block_frame_round_trip():
+    rng = np.random.default_rng(0)
+    states = np.column_stack([rng.uniform(0, 512, (3, 4)), rng.uniform(0, 6.3, 3)])
+    points = rng.uniform(0, 512, (3, 16, 2))
+    np.testing.assert_allclose(from_block_frame(states, to_block_frame(states, points)), points)
+
+
+def test_make_samples_history_and_chunk_padding():
+    states = np.arange(4 * 5, dtype=float).reshape(4, 5)
+    actions = np.arange(4 * 2, dtype=float).reshape(4, 2)
+    cfg = TrainConfig(obs="state", n_obs=2, horizon=3)
+    obs, act = make_samples([(states, actions)], cfg)
+    assert obs.shape == (4, 2, 5) and act.shape == (4, 3, 2)
+    np.testing.assert_array_equal(obs[0], states[[0, 0]])  # first state repeated
+    np.testing.assert_array_equal(obs[2], states[[1, 2]])  # oldest first
+    np.testing.assert_array_equal(act[3], actions[[3, 3, 3]])  # last action repeated
+    rel = make_samples(
+        [(states, actions)], TrainConfig(obs="state", horizon=3, action_frame="relative")
+    )[1]
+    np.testing.assert_allclose(rel[1], actions[[1, 2, 3]] - states[1, :2])
+
+
+def test_cache_key_depends_on_config_data_and_seed():
+    base = te.cache_key(TrainConfig(), "abc", 0)
+    assert base == te.cache_key(TrainConfig(), "abc", 0)
+    assert (
+        len(
+            {
+                base,
+                te.cache_key(TrainConfig(steps=7), "abc", 0),
+                te.cache_key(TrainConfig(), "abd", 0),
+                te.cache_key(TrainConfig(), "abc", 1),
+            }
+        )
+        == 4
+    )
+
+
+def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setattr(te, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(te, "SHIPPED_DIR", tmp_path / "shipped")
+    ds = data.collect("deterministic", 2, seed=3, progress=False)
+    path = tmp_path / "demos.npz"
+    data.save(ds, path)
+    torch.set_num_threads(1)
+    config = TrainConfig(objective="mip", hidden=32, depth=1, steps=30, batch_size=64)
+    policy, meta = te.train(config, path, seed=0, progress=False)
+    assert len(meta["loss_history"]) > 0 and np.isfinite(meta["loss_history"]).all()
+    assert meta["loss_history"][-1] < meta["loss_history"][0]  # 30 Adam steps do reduce it
+    # The same request loads the cached checkpoint instead of training again.
+    again, meta2 = te.train(config, path, seed=0, progress=False)
+    assert meta2["path"] == meta["path"]
+    for a, b in zip(policy.net.parameters(), again.net.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    result = te.evaluate(policy, episodes=3, seed=0, progress=False, record=1, record_every=50)
+    assert 0.0 <= result["success"] <= 1.0 and 0.0 <= result["score"] <= 1.0
+    assert result["steps"].max() <= 300 and len(result["frames"]) == 1
+    # Evaluation is reproducible: same policy, same seed, same episodes.
+    repeat = te.evaluate(again, episodes=3, seed=0, progress=False)
+    np.testing.assert_array_equal(repeat["max_reward"], result["max_reward"])
+
+
+def test_predict_shapes_for_a_generative_objective():
+    config = TrainConfig(objective="flow", hidden=16, depth=1)
+    net = ChunkPolicy.build_net(config)
+    from minipusht.policy import Normaliser
+
+    policy = ChunkPolicy(
+        config,
+        net,
+        Normaliser(np.zeros(18), np.full(18, 512.0)),
+        Normaliser(np.zeros(2), np.full(2, 512.0)),
+    )
+    states = np.tile(np.array([100.0, 100.0, 256.0, 256.0, 0.5]), (5, 2, 1))
+    chunk = policy.predict(states, nfe=3, generator=torch.Generator().manual_seed(0))
+    assert chunk.shape == (5, 16, 2)
+    with pytest.raises(ValueError):
+        policy.predict(states, nfe=0)
+
+
+def test_shipped_checkpoints_load_and_act():
+    paths = sorted(te.SHIPPED_DIR.glob("*.pt"))
+    assert sum(p.stat().st_size for p in paths) <= 8e6  # "a few MB": they are float16
+    states = np.tile(np.array([100.0, 100.0, 256.0, 300.0, 0.5]), (2, 2, 1))
+    for path in paths[:5]:
+        policy, meta = te.load_checkpoint(path)
+        assert meta["key"] in path.name
+        chunk = policy.predict(states, generator=torch.Generator().manual_seed(0))
+        assert chunk.shape == (2, policy.config.horizon, 2) and np.isfinite(chunk).all()
