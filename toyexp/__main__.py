@@ -1,6 +1,6 @@
 """``python -m toyexp``: the paper's toy experiments (claims E1 and A3), tables and figures.
 
-    python -m toyexp                                  # every task, 3 seeds, FiLM, L2 (~10 min)
+    python -m toyexp                                  # every task, 3 seeds, L2 (~10 min)
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
     python -m toyexp --full                           # 256 wide, both conds and losses (~1 h)
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
@@ -11,6 +11,7 @@ and every metric.
 
 import argparse
 import multiprocessing
+import os
 import shlex
 import sys
 import time
@@ -123,7 +124,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--cond",
         choices=[*CONDS, "both"],
         default=None,
-        help="network conditioning (default: film; --full: both)",
+        help="network conditioning (default: each task's, film except concat for "
+        "sin_inverse; --full: both)",
     )
     parser.add_argument(
         "--loss",
@@ -141,9 +143,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--workers",
         type=_count(1),
-        default=1,
-        help="parallel training processes, one thread each (default 1; 2 pays off only on "
-        "otherwise idle cores)",
+        default=min(2, os.cpu_count() or 1),
+        help="parallel training processes, one thread each (default: min(2, cores))",
     )
     parser.add_argument(
         "--out",
@@ -157,9 +158,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.task = list(FULL_TASKS) if args.full else ["all"]
     if args.full and not args.objectives:
         args.objectives = [parse_spec(s) for s in FULL_OBJECTIVES]
-    cond = args.cond or ("both" if args.full else "film")
+    cond = args.cond or ("both" if args.full else None)
     loss = args.loss or ("both" if args.full else "l2")
-    args.conds = list(CONDS) if cond == "both" else [cond]
+    args.conds = None if cond is None else list(CONDS) if cond == "both" else [cond]
     args.losses = list(LOSSES) if loss == "both" else [loss]
     return args
 
@@ -221,14 +222,15 @@ def report(task: str, config: str, results, args) -> list[str]:
     data = task_data(task, config)
     mine = [r for r in results if r["job"].task == task and r["job"].config == config]
     labels = [spec.label for spec in args.objectives] or list(module.OBJECTIVES)
+    conds = args.conds or list(module.CONFIGS[config].conds)
     rows = [row for r in mine for row in r["rows"]]
     summary = _order(
-        summarize(rows + reference_rows(task, config, args.seeds)), labels, args.conds, args.losses
+        summarize(rows + reference_rows(task, config, args.seeds)), labels, conds, args.losses
     )
     steps = sorted({row["steps"] for row in rows})
     show = tuple(
         k
-        for k, values in (("cond", args.conds), ("loss", args.losses), ("steps", steps))
+        for k, values in (("cond", conds), ("loss", args.losses), ("steps", steps))
         if len(values) > 1
     )
     prefix = f"{task}-{config}"
@@ -243,7 +245,7 @@ def report(task: str, config: str, results, args) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cond, loss, seed, last = args.conds[0], args.losses[0], min(args.seeds), steps[-1]
+    cond, loss, seed, last = conds[0], args.losses[0], min(args.seeds), steps[-1]
     chosen = [
         r
         for r in mine

@@ -43,7 +43,7 @@ def main(argv=None) -> None:
         [],
         seeds=[args.seed],
         steps=[args.steps],
-        conds=["film"],
+        conds=None,
         losses=["l2"],
         full=False,
     )

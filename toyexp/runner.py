@@ -151,7 +151,7 @@ class Job:
 
 def make_jobs(selectors, specs, *, seeds, steps, conds, losses, full: bool) -> list[Job]:
     """Every combination, one job per trained network, longest first. Empty ``specs``: each
-    task's own ``OBJECTIVES``."""
+    task's own ``OBJECTIVES``; ``conds=None``: each configuration's own ``conds``."""
     jobs = []
     for selector in selectors:
         for task, config in task_configs(selector):
@@ -161,7 +161,7 @@ def make_jobs(selectors, specs, *, seeds, steps, conds, losses, full: bool) -> l
                 grouped[spec.net_key].append(spec)
             for group in grouped.values():
                 for n_steps in steps:
-                    for cond in conds:
+                    for cond in conds or tasks.get(task).CONFIGS[config].conds:
                         for loss in losses:
                             for seed in seeds:
                                 jobs.append(
@@ -349,28 +349,36 @@ def plot_steps(summary: list[dict], metrics, title: str, path: Path):
     conditioning and loss."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 2.6, 3.6))
+    axes = [axes] if len(metrics) == 1 else list(axes)
     lines: dict[tuple, list[dict]] = defaultdict(list)
     for row in summary:
         if not row["objective"].startswith("ref:"):
             lines[(row["objective"], row["cond"], row["loss"])].append(row)
-    for ax, metric in zip(axes[0], metrics, strict=True):
+    one_setting = len({key[1:] for key in lines}) == 1
+    for ax, metric in zip(axes, metrics, strict=True):
         for (objective, cond, loss), rows in lines.items():
             rows = sorted(rows, key=lambda r: r["steps"])
-            label = objective if len({k[1:] for k in lines}) == 1 else f"{objective} {cond} {loss}"
             ax.errorbar(
                 [r["steps"] for r in rows],
                 [r[f"{metric}_mean"] for r in rows],
                 yerr=[r[f"{metric}_std"] for r in rows],
                 marker="o",
                 capsize=2,
-                label=label,
+                linestyle="-" if cond in ("film", "-") else "--",
+                label=objective if one_setting else f"{objective} {cond} {loss}",
             )
+        steps = sorted({r["steps"] for rows in lines.values() for r in rows})
+        values = [r[f"{metric}_mean"] for rows in lines.values() for r in rows]
+        values = [v for v in values if v > 0 and not math.isnan(v)]
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        ax.set_xticks(steps, [str(s) for s in steps])
+        ax.xaxis.set_minor_locator(plt.NullLocator())
+        if values and max(values) > 10 * min(values):  # log only across a decade or more
+            ax.set_yscale("log")
         ax.set_xlabel("training steps")
         ax.set_title(metric)
-    axes[0][0].legend(fontsize=7)
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=80)

@@ -36,8 +36,9 @@ class Config:
 
     ``hidden``/``depth`` size ``toyexp.nets.ConditionalMLP``; ``steps``, ``batch_size`` and
     ``lr`` go to ``toyexp.train.fit``; ``full_steps`` replaces ``steps`` under ``--full`` (which
-    also sets hidden 256, depth 3). ``n_draws`` is the number of z draws of a ``:mean``
-    read-out. ``params`` holds the task's own data parameters.
+    also sets hidden 256, depth 3). ``conds`` are the network conditionings run when the
+    command line does not choose (``--cond``/``--full``). ``n_draws`` is the number of z draws
+    of a ``:mean`` read-out. ``params`` holds the task's own data parameters.
     """
 
     n_train: int = 50
@@ -48,6 +49,7 @@ class Config:
     full_steps: int = 3000
     batch_size: int = 50
     lr: float = 1e-3
+    conds: tuple[str, ...] = ("film",)
     n_draws: int = 32
     data_seed: int = 0
     params: dict = field(default_factory=dict)

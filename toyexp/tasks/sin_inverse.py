@@ -3,7 +3,11 @@
 Data. y = sin(1/x) with x ~ U[-1, 1] and |x| clipped to at least 1e-4 (x = 0 maps to +1e-4),
 N = 1024 training pairs (obs = x, act = y), drawn from a generator seeded by ``seed``. The
 evaluation grid is 2001 evenly spaced x in [-1, 1], clipped the same way (spacing 1e-3).
-The network is a 4-block ``ConditionalMLP`` (the paper's "4-layer MLP"), 64 wide.
+The network is a 4-block ``ConditionalMLP``, 64 wide, with ``cond="concat"`` by default: the
+paper's "4-layer MLP" takes its inputs at the bottom, like concatenation. (With FiLM the
+read-outs that feed the network a constant action input, regression, SF and MIP's first pass,
+start as almost linear functions of x and are still a straight line after 1000 steps, while
+flow is not; ``--cond film`` or ``both`` shows it.)
 
 Metrics (``evaluate``), on the evaluation grid, for a prediction y_hat(x):
 
@@ -40,6 +44,7 @@ CONFIGS = {
         full_steps=5000,
         batch_size=256,
         lr=1e-3,
+        conds=("concat",),
         n_draws=32,
         params={"clip": 1e-4, "high_band": 0.1, "smooth_band": 0.3},
     )
@@ -135,8 +140,10 @@ def compare(preds: dict[int, dict[str, torch.Tensor]], data: Data) -> list[dict]
             if first in preds[seed] and second in preds[seed]:
                 pair = f"{first} vs {second}"
                 rows.append(row(pair, seed, preds[seed][first], preds[seed][second]))
+    # Each seed against the next, cyclically (one pair when there are only two seeds).
+    cyclic = list(zip(seeds, seeds[1:] + seeds[:1], strict=True))
     if len(seeds) > 1:
-        for seed, other in zip(seeds, seeds[1:] + seeds[:1], strict=True):
+        for seed, other in cyclic[: len(seeds) if len(seeds) > 2 else 1]:
             if "regression" in preds[seed] and "regression" in preds[other]:
                 pair = "regression vs regression (next seed)"
                 rows.append(row(pair, seed, preds[seed]["regression"], preds[other]["regression"]))
