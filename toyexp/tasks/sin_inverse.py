@@ -12,12 +12,14 @@ flow is not; ``--cond film`` or ``both`` shows it.)
 Metrics (``evaluate``), on the evaluation grid, for a prediction y_hat(x):
 
 - ``mse_high``: mean of (y_hat - y)^2 over the high-frequency band |x| < 0.1, where sin(1/x)
-  oscillates faster than 50 points per unit can follow; ``mse_smooth``: the same over the
-  smooth band |x| > 0.3 (at most ~0.5 periods per unit length); ``mse_all``: over the whole grid.
+  completes about 1600 periods against about 94 training points (only its outer part,
+  0.03 < |x| < 0.1 with ~4 periods, is resolved by the data); ``mse_smooth``: the same over the
+  smooth band |x| > 0.3 (under one period in all); ``mse_all``: over the whole grid.
 - ``lipschitz``: the empirical Lipschitz constant max_k |y_hat(x_{k+1}) - y_hat(x_k)| /
-  (x_{k+1} - x_k) over consecutive grid points. The truth scores about 2e3 on this grid (its
-  slope is bounded only by the grid); a smooth fit stays in the tens; a read-out with fresh
-  noise at every x scores high because of the noise, not because it tracks the oscillation.
+  (x_{k+1} - x_k) over consecutive grid points. The truth scores about 1.6e3 on this grid (its
+  slope is bounded only by the grid); a fit that averages the oscillation stays far below it;
+  a read-out with fresh noise at every x scores high because of the noise, not because it
+  tracks the oscillation.
 - ``std_high``, ``std_smooth``: for a ``:mean`` read-out (the average over ``n_draws`` z),
   the per-x standard deviation over z averaged over each band; NaN for other read-outs.
 
