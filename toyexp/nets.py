@@ -4,12 +4,22 @@ Every objective calls the same network with an observation, an action-shaped inp
 an interpolant, a first-pass output or zeros) and a time ``t`` in [0, 1]. What the output means
 (a velocity for flow, an action for everything else) is the objective's business.
 
-``ConditionalMLP`` follows the paper's MLP backbone (appendix "Architecture Design"): residual
-blocks of LayerNorm -> Linear -> GELU (tanh approximation) -> Linear, orthogonal initialisation,
-and the block output modulated by FiLM from the observation and time embeddings
-(``cond="film"``). ``cond="concat"`` instead concatenates ``[x, obs, time embedding]`` at the
-input, the other conditioning used by the paper's toy experiments. The paper's control models
-are ~20M parameters; the defaults here are small enough to train in seconds on a CPU.
+``ConditionalMLP`` follows the paper's MLP backbone (appendix "Architecture Design"): the
+flattened action input and the observation enter at the bottom, then residual blocks of
+LayerNorm -> Linear -> GELU (tanh approximation) -> Linear, orthogonal initialisation, and each
+block's output modulated by FiLM from the observation and time embeddings (``cond="film"``).
+``cond="concat"`` instead concatenates ``[x, obs, time embedding]`` at the input and has no FiLM,
+the other conditioning of the paper's toy experiments.
+
+Why the observation also enters at the bottom under FiLM: with FiLM alone, an objective that
+feeds a constant action input (regression, SF, the first pass of every two-pass policy) starts
+from a zero residual stream that FiLM can only shift, and fits even a smooth function of o
+tens of times more slowly than flow, whose action input varies (measured on sin(1/x):
+smooth-band error 0.054 vs 0.002 after 1000 steps). That would hand the GCPs an advantage of
+optimisation speed, the architectural confound the paper's controlled comparison removes.
+
+The paper's control models are ~20M parameters; the defaults here are small enough to train in
+seconds on a CPU.
 """
 
 import math
@@ -66,8 +76,8 @@ class ConditionalMLP(nn.Module):
         act_shape: action shape, an int or a tuple such as ``(16, 2)`` for a 16-step chunk.
         hidden: width of the residual stream.
         depth: number of residual blocks.
-        cond: ``"film"`` (observation and time modulate every block) or ``"concat"``
-            (observation and time embedding are concatenated with ``x`` at the input).
+        cond: ``"film"`` (``[x, obs]`` at the input; observation and time modulate every
+            block) or ``"concat"`` (``[x, obs, time embedding]`` at the input, no FiLM).
         time_dim: size of the sinusoidal time embedding.
 
     Shapes: ``obs (B, obs_dim)``, ``x (B, *act_shape)``, ``t (B,)`` -> ``(B, *act_shape)``.
@@ -93,7 +103,7 @@ class ConditionalMLP(nn.Module):
         self.time = SinusoidalTime(time_dim)
         if cond == "film":
             self.obs_embed = nn.Sequential(nn.Linear(obs_dim, hidden), nn.GELU(approximate="tanh"))
-            self.inp = nn.Linear(act_dim, hidden)
+            self.inp = nn.Linear(act_dim + obs_dim, hidden)
             cond_dim = hidden + time_dim
         else:
             self.obs_embed = None
@@ -118,7 +128,7 @@ class ConditionalMLP(nn.Module):
             raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
         temb = self.time(t)
         if self.cond == "film":
-            h = self.inp(x.flatten(1))
+            h = self.inp(torch.cat([x.flatten(1), obs], dim=1))
             cond = torch.cat([self.obs_embed(obs), temb], dim=1)
         else:
             h = self.inp(torch.cat([x.flatten(1), obs, temb], dim=1))
