@@ -48,7 +48,17 @@ def _threads(args: argparse.Namespace) -> None:
 
 def _train_config(args: argparse.Namespace):
     from minipusht.policy import TrainConfig
+    from toyexp import objectives
 
+    variants = getattr(objectives.get(args.objective), "VARIANTS", None)
+    if args.variant is not None and args.variant not in (variants or ()):
+        with_variants = [
+            f"{name} ({', '.join(objectives.get(name).VARIANTS)})"
+            for name in objectives.OBJECTIVES
+            if hasattr(objectives.get(name), "VARIANTS")
+        ]
+        listing = "; ".join(with_variants)
+        raise ValueError(f"{args.objective} has no variant {args.variant!r}; variants: {listing}")
     defaults = TrainConfig()
     return TrainConfig(
         objective=args.objective,
@@ -60,6 +70,7 @@ def _train_config(args: argparse.Namespace):
         lr=args.lr or defaults.lr,
         batch_size=args.batch_size or defaults.batch_size,
         action_frame=args.action_frame or defaults.action_frame,
+        ema=args.ema,
     )
 
 
@@ -101,6 +112,12 @@ def _eval(args: argparse.Namespace) -> None:
     if args.gif:
         rollout_gif({str(i): f for i, f in enumerate(result["frames"])}, Path(args.gif))
         print(f"wrote {args.gif}")
+    if args.open_loop:
+        from minipusht.train_eval import open_loop_error
+
+        err = open_loop_error(policy, args.data, seed=args.seed, nfe=args.nfe, noise=args.noise)
+        picks = ", ".join(f"{k}: {err[k]:.1f}" for k in sorted({0, 3, 7, len(err) - 1}))
+        print(f"open-loop error on 4000 demonstration steps, px by chunk index: {picks}")
 
 
 def _p1(args: argparse.Namespace) -> None:
@@ -161,7 +178,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument("--objective", choices=list(OBJECTIVES), default="mip")
     p.add_argument(
-        "--variant", default=None, help="objective variant (residual_regression, mip_nosup)"
+        "--variant",
+        default=None,
+        help="objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
+        "printed|end_to_end)",
     )
     p.add_argument("--loss", choices=("l2", "l1"), default="l2")
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
@@ -172,6 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--action-frame", choices=ACTION_FRAMES, default=None)
+    p.add_argument("--ema", type=float, default=None, help="weight EMA decay (e.g. 0.999)")
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--threads", type=int, default=None, help="torch threads")
     p.add_argument("--quiet", action="store_true")
@@ -190,6 +211,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--nfe", type=int, default=None, help="function evaluations (objective default)")
     p.add_argument("--noise", default=None, help="sampling noise mode (objective default)")
     p.add_argument("--gif", default=None, help="also write a GIF of the first 4 episodes here")
+    p.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="also print the open-loop action error per chunk index on --data's demonstrations",
+    )
+    p.add_argument("--data", default=DEFAULT_DATA, help="demonstrations for --open-loop")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_eval)
@@ -217,7 +244,18 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:
         parser.error("--episodes must be positive")
-    args.func(args)
+    if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():
+        parser.error(f"no checkpoint file {args.checkpoint!r}")
+    try:
+        if getattr(args, "data", None) is not None and args.func is not _collect:
+            from minipusht import data
+
+            data.resolve(args.data)
+        args.func(args)
+    except (FileNotFoundError, ValueError) as err:
+        # Bad user input reported below the command line: a missing dataset, a checksum that
+        # does not match, an objective option out of range (the message lists valid choices).
+        parser.error(str(err))
 
 
 if __name__ == "__main__":

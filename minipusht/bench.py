@@ -101,7 +101,13 @@ def main() -> None:
     for key, value in expert_rates(5 if args.quick else 20).items():
         print(f"  {key:34s} {value:7.2f}")
     if not args.no_policy:
+        import torch
+
         from minipusht.train_eval import bench_policy
+
+        # One thread, as in training: these networks are too small to gain from a second one,
+        # and two threads lose badly as soon as anything else shares the cores.
+        torch.set_num_threads(1)
 
         for key, value in bench_policy(quick=args.quick).items():
             print(f"  {key:34s} {value:7.1f}")

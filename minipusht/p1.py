@@ -27,6 +27,7 @@ from minipusht.train_eval import DEFAULT_DATA, SHIPPED_DIR, evaluate, train
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
 NFE = {"flow": 9}
+FRAME_EVERY = 2  # env steps between the recorded frames of the figures
 # Appendix state-based Push-T table of the paper: (best range, average range) of success.
 PAPER = {
     "flow": "0.91-0.98 / 0.89-0.95",
@@ -112,14 +113,20 @@ def run(
             config = TrainConfig(objective=objective, steps=steps)
         policy, _ = train(config, dataset, seeds[0], progress=False)
         result = evaluate(
-            policy, 1, seed=0, nfe=NFE.get(objective), record=1, record_every=2, progress=False
+            policy,
+            1,
+            seed=0,
+            nfe=NFE.get(objective),
+            record=1,
+            record_every=FRAME_EVERY,
+            progress=False,
         )
         films[objective] = result["frames"][0]
     summary = summarise(rows)
     _write_csv(out_dir / "p1_runs.csv", rows)
     _write_csv(out_dir / "p1_summary.csv", summary)
     plot_bars(summary, rows, out_dir / "p1.png")
-    filmstrip(films, out_dir / "p1_filmstrip.png")
+    filmstrip(films, out_dir / "p1_filmstrip.png", every=FRAME_EVERY)
     rollout_gif(films, out_dir / "p1_rollouts.gif")
     print(f"wall time {time.perf_counter() - start:.0f} s; results in {out_dir}")
     for row in summary:
@@ -197,8 +204,11 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def filmstrip(films: dict[str, list[np.ndarray]], path: Path, columns: int = 6) -> None:
-    """One row per objective: frames evenly spaced from the first to the last step."""
+def filmstrip(
+    films: dict[str, list[np.ndarray]], path: Path, columns: int = 6, every: int = 2
+) -> None:
+    """One row per objective: frames evenly spaced from the first to the last step
+    (``every``: env steps between recorded frames)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -215,7 +225,7 @@ def filmstrip(films: dict[str, list[np.ndarray]], path: Path, columns: int = 6) 
             ax.imshow(frames[k])
             ax.set_xticks([])
             ax.set_yticks([])
-            ax.set_title(f"t={k}", fontsize=7)
+            ax.set_title(f"step {k * every}", fontsize=7)
             if col == 0:
                 ax.set_ylabel(name.replace("_", "\n"), fontsize=8)
     fig.tight_layout()

@@ -138,6 +138,16 @@ class Normaliser:
         return y * self._scale() + (self.low + self.high) / 2
 
 
+def chunk_indices(steps: int, n_obs: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of one episode's samples: ``past (steps, n_obs)`` = ``t - n_obs + 1 .. t``
+    (oldest first, clipped at 0: the first state repeats) and ``future (steps, horizon)`` =
+    ``t .. t + horizon - 1`` (clipped at the end: the last action repeats)."""
+    t = np.arange(steps)
+    past = np.clip(t[:, None] + np.arange(1 - n_obs, 1)[None, :], 0, steps - 1)
+    future = np.clip(t[:, None] + np.arange(horizon)[None, :], 0, steps - 1)
+    return past, future
+
+
 def make_samples(episodes, cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     """(obs (N, n_obs, D) raw features, act (N, horizon, 2) raw actions) from demonstrations.
 
@@ -146,10 +156,7 @@ def make_samples(episodes, cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     obs, act = [], []
     for states, actions in episodes:
         feats = features(states, cfg.obs)
-        steps = len(actions)
-        t = np.arange(steps)
-        hist = np.clip(t[:, None] + np.arange(1 - cfg.n_obs, 1)[None, :], 0, steps - 1)
-        future = np.clip(t[:, None] + np.arange(cfg.horizon)[None, :], 0, steps - 1)
+        hist, future = chunk_indices(len(actions), cfg.n_obs, cfg.horizon)
         obs.append(feats[hist])
         chunk = actions[future]
         if cfg.action_frame == "relative":

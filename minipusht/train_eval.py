@@ -1,12 +1,13 @@
 """Train chunked policies (cached) and evaluate them in closed loop on Push-T.
 
-    policy, info = train(TrainConfig(objective="mip"), "deterministic_s0_n200", seed=0)
+    policy, info = train(TrainConfig(objective="mip"), "deterministic_s0_n1000", seed=0)
     result = evaluate(policy, episodes=100, seed=0)   # success rate, mean max score
 
-Checkpoints are keyed by a hash of (TrainConfig, dataset checksum, seed): ``train`` loads a
-shipped one from ``minipusht/checkpoints/`` or a cached one from ``.cache/minipusht/`` when it
-exists and trains (then caches) otherwise, so later studies reuse networks instead of
-retraining. Evaluation always runs the weights as stored (float16, see ``ChunkPolicy.state``).
+Checkpoints are keyed by a hash of (TrainConfig, dataset checksum, seed, network layout):
+``train`` loads a shipped one from ``minipusht/checkpoints/`` or a cached one from
+``.cache/minipusht/`` when it exists and trains (then caches) otherwise, so later studies
+reuse networks instead of retraining. Evaluation always runs the weights as stored (float16,
+see ``ChunkPolicy.state``).
 """
 
 from __future__ import annotations
@@ -24,19 +25,35 @@ from tqdm.auto import tqdm
 
 from minipusht import ENV_ID, data
 from minipusht.env import WORKSPACE
-from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, make_samples
+from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, chunk_indices, make_samples
 from toyexp.train import fit
 
 ROOT = Path(__file__).resolve().parent
 SHIPPED_DIR = ROOT / "checkpoints"
 CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
-DEFAULT_DATA = "deterministic_s0_n200"
+DEFAULT_DATA = "deterministic_s0_n1000"
+
+
+def net_layout(config: TrainConfig) -> list[list]:
+    """Name and shape of every parameter of the network ``config`` builds.
+
+    Part of the cache key, so that a change to ``toyexp.nets`` (a new input layer, say) makes
+    old checkpoints miss the cache instead of failing to load into the new architecture.
+    """
+    net = ChunkPolicy.build_net(config)
+    return [[name, list(p.shape)] for name, p in net.state_dict().items()]
 
 
 def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
     """16 hex digits identifying a training run."""
     blob = json.dumps(
-        {"config": asdict(config), "data": dataset_sha256, "seed": seed}, sort_keys=True
+        {
+            "config": asdict(config),
+            "data": dataset_sha256,
+            "seed": seed,
+            "net": net_layout(config),
+        },
+        sort_keys=True,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -206,15 +223,54 @@ def evaluate(
     }
 
 
+def open_loop_error(
+    policy: ChunkPolicy,
+    dataset: str = DEFAULT_DATA,
+    samples: int = 4000,
+    seed: int = 0,
+    *,
+    nfe: int | None = None,
+    noise: str | None = None,
+) -> np.ndarray:
+    """Mean distance in pixels between predicted and demonstrated actions, per chunk index.
+
+    ``samples`` time steps drawn without replacement (``numpy`` generator seeded with ``seed``)
+    from the demonstrations of ``dataset``; the policy sees each step's true state history.
+    Returns ``(horizon,)``: the error of the k-th action of the chunk. This is the open-loop
+    fit, what training sees; the closed loop (``evaluate``) adds the drift it causes.
+    """
+    ds = data.load(dataset)
+    cfg = policy.config
+    histories, chunks = [], []
+    for states, actions in ds.episodes(cfg.labels):
+        past, future = chunk_indices(len(actions), cfg.n_obs, cfg.horizon)
+        histories.append(states[past])
+        chunks.append(actions[future])
+    histories, chunks = np.concatenate(histories), np.concatenate(chunks)
+    pick = np.random.default_rng(seed).choice(len(chunks), min(samples, len(chunks)), False)
+    generator = torch.Generator().manual_seed(seed)
+    pred = policy.predict(histories[pick], nfe=nfe, noise=noise, generator=generator)
+    return np.linalg.norm(pred - chunks[pick], axis=-1).mean(axis=0)
+
+
 def bench_policy(quick: bool = False) -> dict[str, float]:
-    """Seconds to train one fresh (uncached) policy per objective and to evaluate 100 episodes."""
+    """Training speed per P1 objective and the time of 100 batched evaluation episodes.
+
+    Each objective trains a fresh policy for ``n`` steps (1000, or 200 with ``quick``) at the
+    default config; the time for the default ``TrainConfig().steps`` is extrapolated from it
+    (the per-step cost is constant). Evaluation runs 100 episodes (20 with ``quick``) of the
+    briefly trained policies, which mostly run to the 300-step limit: an upper bound.
+    """
     out = {}
-    steps = 500 if quick else TrainConfig().steps
-    for objective in ("regression", "mip", "flow"):
-        config = TrainConfig(objective=objective, steps=steps)
+    n = 200 if quick else 1000
+    episodes = 20 if quick else 100
+    full = TrainConfig().steps
+    for objective in ("regression", "flow", "mip", "straight_flow", "residual_regression"):
+        config = TrainConfig(objective=objective, steps=n)
         policy, meta = train(config, DEFAULT_DATA, seed=12345, progress=False, retrain=True)
         Path(meta["path"]).unlink()  # a benchmark run, not a result
-        out[f"train_{objective}_{steps}_steps_s"] = meta["train_seconds"]
-        result = evaluate(policy, episodes=20 if quick else 100, seed=0, progress=False)
-        out[f"eval_{objective}_{20 if quick else 100}_episodes_s"] = result["seconds"]
+        out[f"train_{objective}_s_per_{full}_steps"] = meta["train_seconds"] * full / n
+        if objective in ("regression", "flow", "mip"):
+            result = evaluate(policy, episodes=episodes, seed=0, progress=False)
+            out[f"eval_{objective}_{episodes}_episodes_s"] = result["seconds"]
     return out

@@ -75,5 +75,5 @@ def test_shipped_datasets():
         assert ds.states.shape == (len(ds.actions), 5)
         assert ds.episode_ends[-1] == len(ds.actions)
     assert {"deterministic", "multimodal"} <= styles
-    for name in ("deterministic_s0_n200", "multimodal_s0_n200"):
+    for name in ("deterministic_s0_n1000", "multimodal_s0_n200"):
         assert data.load(name).n_episodes >= 200

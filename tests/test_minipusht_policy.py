@@ -10,6 +10,7 @@ from minipusht.env import PushTEnv
 from minipusht.policy import (
     ChunkPolicy,
     TrainConfig,
+    chunk_indices,
     features,
     from_block_frame,
     make_samples,
@@ -85,6 +86,16 @@ def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
     # Evaluation is reproducible: same policy, same seed, same episodes.
     repeat = te.evaluate(again, episodes=3, seed=0, progress=False)
     np.testing.assert_array_equal(repeat["max_reward"], result["max_reward"])
+    # Open-loop error per chunk index: with every step drawn (samples >= N), index k is the
+    # mean distance between the k-th predicted and demonstrated actions over all steps.
+    err = te.open_loop_error(policy, path, samples=10_000)
+    assert err.shape == (config.horizon,)
+    dist = []
+    for states, actions in data.load(path).episodes():
+        past, future = chunk_indices(len(actions), config.n_obs, config.horizon)
+        pred = policy.predict(states[past])  # MIP: deterministic, no generator needed
+        dist.append(np.linalg.norm(pred - actions[future], axis=-1))
+    np.testing.assert_allclose(err, np.concatenate(dist).mean(axis=0), rtol=1e-9)
 
 
 def test_predict_shapes_for_a_generative_objective():
@@ -109,8 +120,39 @@ def test_shipped_checkpoints_load_and_act():
     paths = sorted(te.SHIPPED_DIR.glob("*.pt"))
     assert sum(p.stat().st_size for p in paths) <= 8e6  # "a few MB": they are float16
     states = np.tile(np.array([100.0, 100.0, 256.0, 300.0, 0.5]), (2, 2, 1))
-    for path in paths[:5]:
+    objectives = set()
+    for path in paths:
         policy, meta = te.load_checkpoint(path)
         assert meta["key"] in path.name
+        objectives.add(policy.config.objective)
         chunk = policy.predict(states, generator=torch.Generator().manual_seed(0))
         assert chunk.shape == (2, policy.config.horizon, 2) and np.isfinite(chunk).all()
+    # The P1 table's seed-0 policies, which notebook 06 loads instead of training.
+    assert {"regression", "flow", "mip", "straight_flow", "residual_regression"} <= objectives
+    from minipusht.p1 import OBJECTIVES
+
+    for objective in OBJECTIVES:
+        found = te.find_checkpoint(
+            TrainConfig(objective=objective), data.load(te.DEFAULT_DATA).sha256, 0
+        )
+        assert found is not None and found.parent == te.SHIPPED_DIR, objective
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--data", "nope"], "no dataset 'nope'"),
+        (["eval", "--checkpoint", "nope.pt"], "no checkpoint file"),
+        (["train", "--objective", "mip", "--variant", "x"], "mip has no variant 'x'"),
+        (["train", "--objective", "nope"], "invalid choice"),
+        (["collect", "--style", "lazy"], "invalid choice"),
+    ],
+)
+def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys):
+    from minipusht.__main__ import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1], err
