@@ -14,9 +14,11 @@ the other conditioning of the paper's toy experiments.
 Why the observation also enters at the bottom under FiLM: with FiLM alone, an objective that
 feeds a constant action input (regression, SF, the first pass of every two-pass policy) starts
 from a zero residual stream that FiLM can only shift, and fits even a smooth function of o
-tens of times more slowly than flow, whose action input varies (measured on sin(1/x):
-smooth-band error 0.054 vs 0.002 after 1000 steps). That would hand the GCPs an advantage of
-optimisation speed, the architectural confound the paper's controlled comparison removes.
+tens of times more slowly than flow, whose action input varies. Measured with a FiLM-only
+version of this network on sin(1/x) after 1000 steps: smooth-band MSE 0.054 for regression
+against 0.002 for flow; with the observation at the bottom regression reaches 0.0002
+(``toyexp/results/steps_sin/``). That would hand the GCPs an advantage of optimisation speed,
+the architectural confound the paper's controlled comparison removes.
 
 The paper's control models are ~20M parameters; the defaults here are small enough to train in
 seconds on a CPU.
