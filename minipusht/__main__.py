@@ -135,6 +135,12 @@ def _p1(args: argparse.Namespace) -> None:
     )
 
 
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
+    p.add_argument("--threads", type=int, default=None, help="torch threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m minipusht",
@@ -194,8 +200,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--action-frame", choices=ACTION_FRAMES, default=None)
     p.add_argument("--ema", type=float, default=None, help="weight EMA decay (e.g. 0.999)")
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
-    p.add_argument("--threads", type=int, default=None, help="torch threads")
-    p.add_argument("--quiet", action="store_true")
+    _add_run_options(p)
     p.set_defaults(func=_train)
 
     p = sub.add_parser(
@@ -217,8 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         help="also print the open-loop action error per chunk index on --data's demonstrations",
     )
     p.add_argument("--data", default=DEFAULT_DATA, help="demonstrations for --open-loop")
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--quiet", action="store_true")
+    _add_run_options(p)
     p.set_defaults(func=_eval)
 
     p = sub.add_parser(
@@ -237,8 +241,7 @@ def main(argv: list[str] | None = None) -> None:
         help="copy the first seed's checkpoints to minipusht/checkpoints/",
     )
     p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--quiet", action="store_true")
+    _add_run_options(p)
     p.set_defaults(func=_p1)
 
     args = parser.parse_args(argv)
@@ -247,7 +250,7 @@ def main(argv: list[str] | None = None) -> None:
     if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():
         parser.error(f"no checkpoint file {args.checkpoint!r}")
     try:
-        if getattr(args, "data", None) is not None and args.func is not _collect:
+        if getattr(args, "data", None) is not None:
             from minipusht import data
 
             data.resolve(args.data)

@@ -14,7 +14,9 @@ episode of each objective's seed-0 policy).
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import multiprocessing
 import shutil
 import time
 from pathlib import Path
@@ -36,6 +38,11 @@ PAPER = {
 }
 
 
+def _config(objective: str, steps: int | None) -> TrainConfig:
+    """The default ``TrainConfig`` of ``objective``, with ``steps`` overridden when given."""
+    return TrainConfig(objective=objective, **({} if steps is None else {"steps": steps}))
+
+
 def _one(task: tuple) -> dict:
     """Train (or load) and evaluate one (objective, seed); a top-level function for workers."""
     objective, seed, episodes, dataset, steps, progress, threads = task
@@ -43,10 +50,7 @@ def _one(task: tuple) -> dict:
         import torch
 
         torch.set_num_threads(threads)
-    config = TrainConfig(objective=objective)
-    if steps is not None:
-        config = TrainConfig(objective=objective, steps=steps)
-    policy, meta = train(config, dataset, seed, progress=progress)
+    policy, meta = train(_config(objective, steps), dataset, seed, progress=progress)
     result = evaluate(policy, episodes, seed=0, nfe=NFE.get(objective), progress=progress)
     return {
         "objective": objective,
@@ -84,19 +88,12 @@ def run(
         for objective in OBJECTIVES
         for seed in seeds
     ]
-    if jobs > 1:
-        import multiprocessing
-
-        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-            rows = []
-            for row in pool.imap(_one, tasks):
-                rows.append(row)
-                _report(row)
-    else:
-        rows = []
-        for task in tasks:
-            rows.append(_one(task))
-            _report(rows[-1])
+    rows = []
+    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
+    with pool or contextlib.nullcontext():
+        for row in (pool.imap if pool else map)(_one, tasks):
+            rows.append(row)
+            _report(row)
     for row in rows:
         path = Path(row["checkpoint"])
         # Only the first seed's checkpoints ship (float16, ~0.5 MB each); the others stay in
@@ -108,10 +105,7 @@ def run(
     # Rollouts for the figures: the seed-0 policy of each objective from the first initial state.
     films = {}
     for objective in OBJECTIVES:
-        config = TrainConfig(objective=objective)
-        if steps is not None:
-            config = TrainConfig(objective=objective, steps=steps)
-        policy, _ = train(config, dataset, seeds[0], progress=False)
+        policy, _ = train(_config(objective, steps), dataset, seeds[0], progress=False)
         result = evaluate(
             policy,
             1,

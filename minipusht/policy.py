@@ -93,24 +93,25 @@ def features(states: np.ndarray, kind: str = "keypoints") -> np.ndarray:
     return np.concatenate([corners, states[..., :2]], axis=-1)
 
 
+def _block_pose(states: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x, y, cos, sin) of the block pose in ``states (..., 5)``, shaped to broadcast against
+    the coordinates of ``points (..., [H,] 2)``."""
+    extra = points.ndim - states.ndim
+    shape = states.shape[:-1] + (1,) * extra
+    a = states[..., 4].reshape(shape)
+    return states[..., 2].reshape(shape), states[..., 3].reshape(shape), np.cos(a), np.sin(a)
+
+
 def to_block_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
     """World points ``(..., [H,] 2)`` into the frame of the block pose in ``states (..., 5)``."""
-    extra = points.ndim - states.ndim
-    x = states[..., 2].reshape(states.shape[:-1] + (1,) * extra)
-    y = states[..., 3].reshape(x.shape)
-    a = states[..., 4].reshape(x.shape)
-    c, s = np.cos(a), np.sin(a)
+    x, y, c, s = _block_pose(states, points)
     dx, dy = points[..., 0] - x, points[..., 1] - y
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
 
 def from_block_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Inverse of ``to_block_frame``."""
-    extra = points.ndim - states.ndim
-    x = states[..., 2].reshape(states.shape[:-1] + (1,) * extra)
-    y = states[..., 3].reshape(x.shape)
-    a = states[..., 4].reshape(x.shape)
-    c, s = np.cos(a), np.sin(a)
+    x, y, c, s = _block_pose(states, points)
     u, v = points[..., 0], points[..., 1]
     return np.stack([x + c * u - s * v, y + s * u + c * v], axis=-1)
 
