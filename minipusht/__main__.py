@@ -1,4 +1,6 @@
-"""Command line: ``python -m minipusht {collect,expert,train,eval,p1} --help``."""
+"""Command line: ``python -m minipusht --help`` lists the commands: data and policies
+(``collect``, ``expert``, ``train``, ``eval``, ``zoo``) and one command per study
+(``p1``, ``lipschitz``, ``mean_action``, ... ``precision``)."""
 
 from __future__ import annotations
 
@@ -135,6 +137,50 @@ def _p1(args: argparse.Namespace) -> None:
     )
 
 
+# Study name -> (module, function, claim IDs and a one-line summary).
+STUDIES = {
+    "lipschitz": ("lipschitz", "run", "E3: policy Lipschitz constants at critical states"),
+    "mean_action": ("multimodality", "mean_action", "M1: flow at z = 0, z ~ N, mean over 64 z"),
+    "deterministic": ("multimodality", "deterministic", "M2: z = 0 relabelling; data styles"),
+    "clusters": ("multimodality", "clusters", "M3: flow samples and MC Q at critical states"),
+    "diversity": ("multimodality", "diversity", "D1: which way rollouts go around the T"),
+    "off_manifold": ("manifold", "off_manifold", "A1/A2: off-manifold norm, validation MSE"),
+    "stabilise": ("manifold", "stabilise", "A4: perturbed first pass, RR vs MIP vs TSD"),
+    "nfe": ("nfe", "run", "C2/A2/P2: function evaluations"),
+    "variants": ("ablations", "variants", "C1/C3: TSD, MIP variants, RR, SF"),
+    "loss": ("ablations", "loss", "C4: L1 vs L2"),
+    "knn": ("ablations", "knn", "P3: VINN-style nearest-neighbour policy"),
+    "chunk": ("ablations", "chunk", "P4: chunk length 1, 8, 16, 32"),
+    "quality": ("ablations", "quality", "P5: dataset quality (four expert styles)"),
+    "precision": ("ablations", "precision", "C1/C2 at a high-precision success threshold"),
+}
+
+
+def _study(args: argparse.Namespace) -> None:
+    import importlib
+
+    _threads(args)
+    module, function, _ = STUDIES[args.command]
+    run = getattr(importlib.import_module(f"minipusht.{module}"), function)
+    start = time.perf_counter()
+    run(seeds=tuple(args.seeds), jobs=args.jobs, episodes=args.episodes, progress=not args.quiet)
+    print(f"{args.command}: {time.perf_counter() - start:.0f} s")
+
+
+def _zoo(args: argparse.Namespace) -> None:
+    from minipusht import zoo
+
+    studies = args.study or list(zoo.STUDIES)
+    entries = list(dict.fromkeys(e for s in studies for e in zoo.needs(s, tuple(args.seeds))))
+    if args.list:
+        for e in entries:
+            print(f"{'cached ' if zoo.is_cached(e) else 'missing'}  {e.label}")
+        return
+    _threads(args)
+    zoo.prepare(entries, args.jobs, progress=not args.quiet)
+    print(f"all {len(entries)} policies of {', '.join(studies)} are trained")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
     p.add_argument("--threads", type=int, default=None, help="torch threads")
@@ -243,6 +289,36 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
     _add_run_options(p)
     p.set_defaults(func=_p1)
+
+    from minipusht.zoo import STUDIES as NEEDS
+
+    p = sub.add_parser(
+        "zoo",
+        help="train (or list) the policies the studies use",
+        description="Every (objective, variant, loss, dataset, chunk, seed) the studies "
+        "evaluate, trained once into the checkpoint cache; resumable.",
+    )
+    p.add_argument("--study", nargs="+", choices=list(NEEDS), default=None, help="default: all")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--jobs", type=int, default=2, help="policies trained at once (processes)")
+    p.add_argument("--list", action="store_true", help="only list them, cached or missing")
+    _add_run_options(p)
+    p.set_defaults(func=_zoo)
+
+    for name, (_, _, summary) in STUDIES.items():
+        p = sub.add_parser(
+            name,
+            help=summary,
+            description=f"{summary}. Trains missing policies through the zoo, evaluates, and "
+            f"writes minipusht/results/{name}*.csv and {name}*.png.",
+        )
+        p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (0 ships)")
+        p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
+        p.add_argument(
+            "--jobs", type=int, default=2, help="policies trained at once (processes; 2 cores)"
+        )
+        _add_run_options(p)
+        p.set_defaults(func=_study)
 
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -106,20 +107,73 @@ def save(ds: Dataset, path: str | Path) -> str:
     return digest
 
 
+NAME = re.compile(r"(?P<style>[a-z_]+)_s(?P<seed>\d+)_n(?P<episodes>\d+)")
+
+
+def _larger_shipped(name: str) -> tuple[Path, int] | None:
+    """(path, n) of a shipped ``style_sSEED_nM`` with M > n for a ``default_name`` ``name``."""
+    match = NAME.fullmatch(str(name))
+    if match is None:
+        return None
+    stem = f"{match['style']}_s{match['seed']}_n"
+    for path in sorted(DATA_DIR.glob(f"{stem}*.npz")):
+        if int(path.stem[len(stem) :]) > int(match["episodes"]):
+            return path, int(match["episodes"])
+    return None
+
+
 def resolve(name_or_path: str | Path) -> Path:
-    """A dataset path: an existing file, or a shipped dataset's name (``deterministic``...)."""
+    """A dataset path: an existing file, a shipped dataset's name (``deterministic``...), or
+    the name of a prefix of a larger shipped one (``load`` derives it)."""
     path = Path(name_or_path)
     if path.suffix == ".npz" or path.exists():
         return path
     shipped = sorted(p.stem for p in DATA_DIR.glob("*.npz"))
     candidate = DATA_DIR / f"{name_or_path}.npz"
     if not candidate.exists():
+        larger = _larger_shipped(str(name_or_path))
+        if larger is not None:
+            return larger[0]
         raise FileNotFoundError(f"no dataset {name_or_path!r}; shipped: {', '.join(shipped)}")
     return candidate
 
 
+def prefix(ds: Dataset, episodes: int) -> Dataset:
+    """The first ``episodes`` demonstrations of ``ds``: what ``collect`` with the same style,
+    seed and ``episodes`` writes, bit for bit (collection is sequential over one seed stream),
+    including ``meta["attempts"]``, recovered from the last kept episode's reset seed."""
+    if not 0 < episodes <= ds.n_episodes:
+        raise ValueError(f"need 1..{ds.n_episodes} episodes, got {episodes}")
+    end = int(ds.episode_ends[episodes - 1])
+    last_seed = int(ds.reset_seeds[episodes - 1])
+    attempts = next(
+        i + 1
+        for i in range(ds.meta["attempts"])
+        if stream_seed(DATA_STREAM, ds.meta["seed"], i) == last_seed
+    )
+    out = Dataset(
+        states=ds.states[:end],
+        actions=ds.actions[:end],
+        intended=ds.intended[:end],
+        coverage=ds.coverage[:end],
+        episode_ends=ds.episode_ends[:episodes],
+        reset_seeds=ds.reset_seeds[:episodes],
+        meta=ds.meta | {"episodes": episodes, "attempts": attempts},
+    )
+    out.sha256 = content_digest(_arrays(out))
+    return out
+
+
 def load(name_or_path: str | Path) -> Dataset:
-    """Load and verify a dataset (``ValueError`` if the stored checksum does not match)."""
+    """Load and verify a dataset (``ValueError`` if the stored checksum does not match).
+
+    A missing ``style_sSEED_nN`` that is a prefix of a larger shipped dataset of the same style
+    and seed is derived from it (``prefix``): ``deterministic_s0_n200`` is the first 200
+    episodes of ``deterministic_s0_n1000``.
+    """
+    larger = None if Path(name_or_path).exists() else _larger_shipped(str(name_or_path))
+    if larger is not None and not (DATA_DIR / f"{name_or_path}.npz").exists():
+        return prefix(load(larger[0]), larger[1])
     path = resolve(name_or_path)
     with np.load(path, allow_pickle=False) as f:
         arrays = {key: f[key] for key in ARRAY_KEYS}

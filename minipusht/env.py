@@ -139,6 +139,19 @@ def coverage_of_pose(x: float, y: float, angle: float, goal=GOAL_POSE) -> float:
     return total / GOAL_AREA
 
 
+def reset_state_of(state) -> np.ndarray:
+    """(5,) ``reset_to_state`` value that recreates the observed ``state`` [ax, ay, bx, by, angle].
+
+    ``reset`` sets the block angle after its position, which rotates the block about its centre
+    of gravity; this undoes that shift. Velocities are not part of the state: a reset starts at
+    rest, so a state restored mid-episode differs from the original by the agent's velocity.
+    """
+    ax, ay, x, y, a = (float(v) for v in state)
+    cx, cy = block_center_of_gravity()
+    c, s = math.cos(a), math.sin(a)
+    return np.array([ax, ay, x - cx + (c * cx - s * cy), y - cy + (s * cx + c * cy), a])
+
+
 def t_polygons(x: float, y: float, angle: float) -> np.ndarray:
     """World corners of the T's two boxes at a body pose: (2, 4, 2), bar then stem."""
     c, s = math.cos(angle), math.sin(angle)
@@ -156,6 +169,8 @@ class PushTEnv(gym.Env):
             "pixels" -> a 96 x 96 RGB image (uint8).
         render_mode: "rgb_array" (the only mode) or None.
         render_size: side in pixels of the images returned by ``render()``.
+        success_threshold: coverage that ends an episode as a success (reward = coverage over
+            it, clipped to 1); 0.95 is the standard task, higher values a high-precision one.
 
     Action: the PD controller's target position for the agent, (2,) float64 in [0, 512]^2.
     ``info`` carries ``coverage``, ``is_success``, ``agent_pos``, ``agent_vel``, ``block_pose``.
@@ -166,9 +181,16 @@ class PushTEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(
-        self, obs_type: str = "state", render_mode: str | None = "rgb_array", render_size: int = 256
+        self,
+        obs_type: str = "state",
+        render_mode: str | None = "rgb_array",
+        render_size: int = 256,
+        success_threshold: float = SUCCESS_THRESHOLD,
     ):
         super().__init__()
+        if not 0.0 < success_threshold <= 1.0:
+            raise ValueError(f"success_threshold must be in (0, 1], got {success_threshold}")
+        self.success_threshold = float(success_threshold)
         if obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {obs_type!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -243,12 +265,8 @@ class PushTEnv(gym.Env):
         Exact for the positions and angle up to float rounding, provided the substep that reset
         runs moves nothing (agent not touching the block).
         """
-        cx, cy = block_center_of_gravity()
-        x, y = self.block.position
-        a = self.block.angle
-        c, s = math.cos(a), math.sin(a)
-        ax, ay = self.agent.position
-        return np.array([ax, ay, x - cx + (c * cx - s * cy), y - cy + (s * cx + c * cy), a])
+        (ax, ay), (x, y) = self.agent.position, self.block.position
+        return reset_state_of([ax, ay, x, y, self.block.angle])
 
     def physics_step(self, target_x: float, target_y: float) -> None:
         """One control step (10 substeps) of the PD controller towards the target, no bookkeeping.
@@ -294,8 +312,8 @@ class PushTEnv(gym.Env):
         self.last_action = (target_x, target_y)
         self.physics_step(target_x, target_y)
         coverage = self.coverage()
-        reward = min(max(coverage / SUCCESS_THRESHOLD, 0.0), 1.0)
-        terminated = coverage > SUCCESS_THRESHOLD
+        reward = min(max(coverage / self.success_threshold, 0.0), 1.0)
+        terminated = coverage > self.success_threshold
         return self._obs(), reward, terminated, False, self._info(coverage)
 
     def coverage(self) -> float:
@@ -309,7 +327,7 @@ class PushTEnv(gym.Env):
         vx, vy = self.agent.velocity
         return {
             "coverage": coverage,
-            "is_success": coverage > SUCCESS_THRESHOLD,
+            "is_success": coverage > self.success_threshold,
             "agent_pos": np.array((ax, ay)),
             "agent_vel": np.array((vx, vy)),
             "block_pose": np.array((x, y, self.block.angle)),

@@ -15,7 +15,6 @@ episode of each objective's seed-0 policy).
 from __future__ import annotations
 
 import contextlib
-import csv
 import multiprocessing
 import shutil
 import time
@@ -24,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from minipusht.policy import TrainConfig
+from minipusht.report import RESULTS_DIR, write_csv
 from minipusht.train_eval import DEFAULT_DATA, SHIPPED_DIR, evaluate, train
 
-RESULTS_DIR = Path(__file__).resolve().parent / "results"
 OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
@@ -117,8 +116,8 @@ def run(
         )
         films[objective] = result["frames"][0]
     summary = summarise(rows)
-    _write_csv(out_dir / "p1_runs.csv", rows)
-    _write_csv(out_dir / "p1_summary.csv", summary)
+    write_csv(out_dir / "p1_runs.csv", rows)
+    write_csv(out_dir / "p1_summary.csv", summary)
     plot_bars(summary, rows, out_dir / "p1.png")
     filmstrip(films, out_dir / "p1_filmstrip.png", every=FRAME_EVERY)
     rollout_gif(films, out_dir / "p1_rollouts.gif")
@@ -161,13 +160,6 @@ def summarise(rows: list[dict]) -> list[dict]:
             }
         )
     return out
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:

@@ -54,6 +54,7 @@ class TrainConfig:
     ema: float | None = None
     action_frame: str = "absolute"
     labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
+    lr_schedule: str = "constant"  # or "cosine" (toyexp.train.fit)
 
     def objective_kwargs(self) -> dict:
         return {} if self.variant is None else {"variant": self.variant}
@@ -149,6 +150,22 @@ def chunk_indices(steps: int, n_obs: int, horizon: int) -> tuple[np.ndarray, np.
     return past, future
 
 
+def demo_steps(ds, n_obs: int, horizon: int, labels: str = "actions") -> dict[str, np.ndarray]:
+    """Every time step of a ``data.Dataset`` as a policy would see and be trained on it.
+
+    Returns ``histories (N, n_obs, 5)`` (states, oldest first), ``chunks (N, horizon, 2)``
+    (the demonstrated actions from that step on), ``episode (N,)`` and ``t (N,)``.
+    """
+    out = {"histories": [], "chunks": [], "episode": [], "t": []}
+    for e, (states, actions) in enumerate(ds.episodes(labels)):
+        past, future = chunk_indices(len(actions), n_obs, horizon)
+        out["histories"].append(states[past])
+        out["chunks"].append(actions[future])
+        out["episode"].append(np.full(len(actions), e))
+        out["t"].append(np.arange(len(actions)))
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
 def make_samples(episodes, cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     """(obs (N, n_obs, D) raw features, act (N, horizon, 2) raw actions) from demonstrations.
 
@@ -212,16 +229,23 @@ class ChunkPolicy:
 
         ``nfe`` and ``noise`` are the objective's sampling options (its defaults when None).
         """
-        obs = self.encode_obs(features(state_history, self.config.obs))
         sample = self.objective.sample(
             self.net,
-            obs,
+            self.encode_history(state_history),
             (self.config.horizon, 2),
             nfe=nfe,
             noise=noise,
             generator=generator,
             **self.config.objective_kwargs(),
         )
+        return self.decode_chunks(sample, state_history)
+
+    def encode_history(self, state_history: np.ndarray) -> torch.Tensor:
+        """(B, n_obs, 5) env states -> (B, n_obs * D) the network's normalised observation."""
+        return self.encode_obs(features(state_history, self.config.obs))
+
+    def decode_chunks(self, sample: torch.Tensor, state_history: np.ndarray) -> np.ndarray:
+        """The network's (B, horizon, 2) output -> actions in pixels (world frame)."""
         chunk = self.act_norm.decode(sample.double().numpy())
         latest = np.asarray(state_history)[:, -1]
         if self.config.action_frame == "relative":

@@ -24,14 +24,17 @@ import torch
 from tqdm.auto import tqdm
 
 from minipusht import ENV_ID, data
-from minipusht.env import WORKSPACE
-from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, chunk_indices, make_samples
+from minipusht.env import WORKSPACE, reset_state_of
+from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, demo_steps, make_samples
 from toyexp.train import fit
 
 ROOT = Path(__file__).resolve().parent
 SHIPPED_DIR = ROOT / "checkpoints"
 CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
 DEFAULT_DATA = "deterministic_s0_n1000"
+# TrainConfig fields added after checkpoints were first shipped: left out of the cache key at
+# their default value, so that adding a field does not orphan every existing checkpoint.
+KEY_ADDED_FIELDS = {"lr_schedule": "constant"}
 
 
 def net_layout(config: TrainConfig) -> list[list]:
@@ -46,9 +49,13 @@ def net_layout(config: TrainConfig) -> list[list]:
 
 def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
     """16 hex digits identifying a training run."""
+    values = asdict(config)
+    for name, default in KEY_ADDED_FIELDS.items():  # keeps older checkpoints' keys valid
+        if values[name] == default:
+            del values[name]
     blob = json.dumps(
         {
-            "config": asdict(config),
+            "config": values,
             "data": dataset_sha256,
             "seed": seed,
             "net": net_layout(config),
@@ -116,6 +123,7 @@ def train(
         lr=config.lr,
         seed=seed,
         ema=config.ema,
+        lr_schedule=config.lr_schedule,
         progress=progress,
         norm=config.loss,
         **config.objective_kwargs(),
@@ -156,36 +164,50 @@ def evaluate(
     record: int = 0,
     record_every: int = 1,
     reset_seeds: list[int] | None = None,
+    start_states: np.ndarray | None = None,
+    max_steps: int | None = None,
+    trajectories: bool = False,
+    env_kwargs: dict | None = None,
     progress: bool = True,
 ) -> dict:
     """Closed-loop evaluation from ``data.eval_reset_seeds(seed, episodes)``, all episodes batched.
 
-    ``reset_seeds`` overrides the initial states (e.g. a dataset's ``reset_seeds``).
+    ``reset_seeds`` overrides the initial states (e.g. a dataset's ``reset_seeds``);
+    ``start_states (episodes, 5)`` starts from given states instead (``env.reset_state_of``,
+    at rest, the first observation repeated as history). ``max_steps`` ends episodes early
+    (default: the env's 300-step limit); ``trajectories`` returns every episode's states;
+    ``env_kwargs`` go to ``gym.make`` (e.g. ``{"success_threshold": 0.98}``).
     Every env steps in lock step, so one network call serves all unfinished episodes at each
     re-planning point (every ``n_action`` steps). Sampling noise comes from
     ``torch.Generator().manual_seed(seed)``.
 
     Returns dict with ``success`` (fraction with coverage > 0.95 within 300 steps), ``score``
     (mean over episodes of the maximum reward), per-episode arrays ``successes``, ``max_reward``,
-    ``steps``, ``seconds``, and ``frames`` (list of ``record`` lists of RGB frames, every
-    ``record_every`` steps, for the first episodes).
+    ``final_reward``, ``steps``, ``seconds``, ``frames`` (list of ``record`` lists of RGB
+    frames, every ``record_every`` steps, for the first episodes) and, with ``trajectories``,
+    ``states`` and ``actions`` (lists of ``(steps + 1, 5)`` and ``(steps, 2)`` arrays).
     """
     n_obs = policy.config.n_obs
     horizon = policy.config.horizon
     if not 1 <= n_action <= horizon:
         raise ValueError(f"n_action must be in [1, {horizon}], got {n_action}")
-    envs = [gym.make(ENV_ID) for _ in range(episodes)]
+    envs = [gym.make(ENV_ID, **(env_kwargs or {})) for _ in range(episodes)]
     generator = torch.Generator().manual_seed(seed)
     seeds = data.eval_reset_seeds(seed, episodes) if reset_seeds is None else list(reset_seeds)
-    if len(seeds) != episodes:
-        raise ValueError(f"need {episodes} reset seeds, got {len(seeds)}")
+    if len(seeds) != episodes or (start_states is not None and len(start_states) != episodes):
+        raise ValueError(f"need {episodes} reset seeds or start states")
     history = np.zeros((episodes, n_obs, 5))
     for i, (env, reset_seed) in enumerate(zip(envs, seeds, strict=True)):
-        obs, _ = env.reset(seed=reset_seed)
+        if start_states is None:
+            obs, _ = env.reset(seed=reset_seed)
+        else:
+            obs, _ = env.reset(options={"reset_to_state": reset_state_of(start_states[i])})
         history[i] = obs
+    states, actions = [[h[-1].copy()] for h in history], [[] for _ in range(episodes)]
     active = np.ones(episodes, dtype=bool)
     success = np.zeros(episodes, dtype=bool)
     max_reward = np.zeros(episodes)
+    final_reward = np.zeros(episodes)
     steps = np.zeros(episodes, dtype=int)
     frames = [[env.render()] for env in envs[:record]]
     start = time.perf_counter()
@@ -200,10 +222,14 @@ def evaluate(
                 obs, reward, terminated, truncated, _ = env.step(action)
                 steps[i] += 1
                 max_reward[i] = max(max_reward[i], reward)
+                final_reward[i] = reward
                 history[i] = np.concatenate([history[i, 1:], obs[None]])
+                if trajectories:
+                    states[i].append(obs)
+                    actions[i].append(action)
                 if i < record and steps[i] % record_every == 0:
                     frames[i].append(env.render())
-                if terminated or truncated:
+                if terminated or truncated or steps[i] == max_steps:
                     success[i] = terminated
                     active[i] = False
                     bar.update(1)
@@ -217,10 +243,15 @@ def evaluate(
         "score": float(max_reward.mean()),
         "successes": success,
         "max_reward": max_reward,
+        "final_reward": final_reward,
         "steps": steps,
         "seconds": time.perf_counter() - start,
         "frames": frames,
-    }
+    } | (
+        {"states": [np.array(x) for x in states], "actions": [np.array(x) for x in actions]}
+        if trajectories
+        else {}
+    )
 
 
 def open_loop_error(
@@ -239,14 +270,9 @@ def open_loop_error(
     Returns ``(horizon,)``: the error of the k-th action of the chunk. This is the open-loop
     fit, what training sees; the closed loop (``evaluate``) adds the drift it causes.
     """
-    ds = data.load(dataset)
     cfg = policy.config
-    histories, chunks = [], []
-    for states, actions in ds.episodes(cfg.labels):
-        past, future = chunk_indices(len(actions), cfg.n_obs, cfg.horizon)
-        histories.append(states[past])
-        chunks.append(actions[future])
-    histories, chunks = np.concatenate(histories), np.concatenate(chunks)
+    steps = demo_steps(data.load(dataset), cfg.n_obs, cfg.horizon, cfg.labels)
+    histories, chunks = steps["histories"], steps["chunks"]
     pick = np.random.default_rng(seed).choice(len(chunks), min(samples, len(chunks)), False)
     generator = torch.Generator().manual_seed(seed)
     pred = policy.predict(histories[pick], nfe=nfe, noise=noise, generator=generator)

@@ -77,3 +77,16 @@ def test_shipped_datasets():
     assert {"deterministic", "multimodal"} <= styles
     for name in ("deterministic_s0_n1000", "multimodal_s0_n200"):
         assert data.load(name).n_episodes >= 200
+
+
+def test_a_prefix_of_a_shipped_dataset_is_what_collect_writes(tmp_path):
+    """``deterministic_s0_n200`` is derived from the shipped 1000 episodes, not shipped: the
+    derivation must equal a fresh collection bit for bit (checksum included), or every cached
+    policy trained on it would silently change key."""
+    fresh = data.collect("deterministic", 3, 0, progress=False)
+    derived = data.prefix(data.load("deterministic_s0_n1000"), 3)
+    assert data.save(fresh, tmp_path / "fresh.npz") == derived.sha256
+    assert derived.meta["attempts"] == fresh.meta["attempts"]
+    assert data.load("deterministic_s0_n200").n_episodes == 200
+    with pytest.raises(FileNotFoundError, match="shipped"):
+        data.load("deterministic_s0_n5000")

@@ -6,6 +6,7 @@ each equation out literally. They compare the loss value and its gradient: the g
 a misplaced (or missing) stop-gradient, which leaves the value unchanged.
 """
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -310,6 +311,48 @@ def test_ema_weights_are_the_running_average():
     )
     for a, p in zip(avg, net.parameters(), strict=True):
         torch.testing.assert_close(p.detach(), a)
+
+
+def test_cosine_schedule_decays_the_step_size_to_zero(monkeypatch):
+    """The learning rate of every Adam step: constant, or lr (1 + cos(pi k / steps)) / 2."""
+    obs, act = torch.randn(32, 2), torch.randn(32, 3)
+    rates = []
+    adam_step = torch.optim.Adam.step
+
+    def recording_step(self, *args, **kwargs):
+        rates.append(self.param_groups[0]["lr"])
+        return adam_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording_step)
+    for schedule in ("constant", "cosine"):
+        net = nets.ConditionalMLP(2, 3, hidden=8, depth=1)
+        train.fit(
+            "regression",
+            net,
+            obs,
+            act,
+            steps=50,
+            batch_size=8,
+            lr=1e-2,
+            seed=0,
+            progress=False,
+            lr_schedule=schedule,
+        )
+    constant, cosine = np.array(rates[:50]), np.array(rates[50:])
+    np.testing.assert_allclose(constant, 1e-2)
+    np.testing.assert_allclose(cosine, 1e-2 * (1 + np.cos(np.pi * np.arange(50) / 50)) / 2)
+    with pytest.raises(ValueError, match="valid: constant, cosine"):
+        train.fit(
+            "regression",
+            net,
+            obs,
+            act,
+            steps=1,
+            batch_size=8,
+            lr=1e-3,
+            seed=0,
+            lr_schedule="linear",
+        )
 
 
 def test_bad_inputs_raise_clear_errors():

@@ -16,6 +16,8 @@ from tqdm.auto import tqdm
 
 from . import objectives
 
+LR_SCHEDULES = ("constant", "cosine")
+
 
 def fit(
     objective: str | ModuleType,
@@ -29,6 +31,7 @@ def fit(
     seed: int,
     ema: float | None = None,
     weight_decay: float = 0.0,
+    lr_schedule: str = "constant",
     progress: bool = True,
     **hparams,
 ) -> list[float]:
@@ -38,11 +41,13 @@ def fit(
         objective: an objective module or its registry name (see ``toyexp.objectives``).
         steps: number of gradient steps.
         batch_size: minibatch size (capped at N).
-        lr: Adam learning rate (constant).
+        lr: Adam learning rate (the peak one under a schedule).
         seed: seeds the batch order and all noise draws.
         ema: decay of an exponential moving average of the weights (e.g. 0.999); when set,
             the averaged weights are copied into ``net`` at the end.
         weight_decay: Adam's L2 penalty (0 by default).
+        lr_schedule: ``"constant"`` or ``"cosine"`` (from ``lr`` down to 0 at the last step,
+            no warm-up).
         progress: show a tqdm bar with the running loss.
         **hparams: passed to ``objective.loss`` (``norm``, ``t_star``, ``variant``, ...).
 
@@ -57,8 +62,15 @@ def fit(
         )
     if steps < 1 or batch_size < 1:
         raise ValueError(f"steps and batch_size must be positive, got {steps}, {batch_size}")
+    if lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: {', '.join(LR_SCHEDULES)}")
     generator = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    scheduler = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=steps)
+        if lr_schedule == "cosine"
+        else None
+    )
     averaged = copy.deepcopy(net).requires_grad_(False) if ema is not None else None
     n, batch_size = obs.shape[0], min(batch_size, obs.shape[0])
     order, cursor = torch.randperm(n, generator=generator), 0
@@ -74,6 +86,8 @@ def fit(
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
+        if scheduler is not None:
+            scheduler.step()
         if averaged is not None:
             with torch.no_grad():
                 for avg, param in zip(averaged.parameters(), net.parameters(), strict=True):

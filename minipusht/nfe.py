@@ -1,0 +1,142 @@
+"""Claims C2, A2 and P2: function evaluations, validation loss, and where flow's chunks go.
+
+    python -m minipusht nfe                  # shipped seed-0 policies, ~2 min
+    python -m minipusht nfe --seeds 0 1 2    # the committed results
+
+C2 (Section 4.2): only MIP and flow improve with more function evaluations; straight flow
+(= MIP without t conditioning, sampled like flow) gains nothing. A2 (appendix "Validation
+Loss Is Not a Good Proxy"): flow at NFE 1 / 3 / 9 has the same validation loss but rising
+success. P2 (Section 5.1): with more integration steps flow's trajectories go around the T
+instead of into it.
+
+Per (method, NFE, seed): closed-loop success and mean max score over the P1 evaluation
+states, validation MSE on held-out expert demonstrations (``probe.validation_mse``), and the
+fraction of planned waypoints (all 16 of every chunk, on the validation states) that lie
+inside the T, beside the expert's own fraction on the same states. ``nfe_chunks.png`` draws
+16 sampled flow chunks at NFE 1, 3 and 9 from three validation states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from minipusht import probe, report, zoo
+from minipusht.env import draw_scene
+from minipusht.train_eval import evaluate
+
+NFES = {
+    "regression": (1,),
+    "straight_flow": (1, 3, 9),
+    "residual_regression": (1, 2),
+    "mip": (1, 2),
+    "flow": (1, 3, 9),
+}
+PAPER = {  # Tool-Hang, Chi-UNet (claim C2), success at each NFE
+    "regression": "0.46",
+    "straight_flow": "0.54 / 0.55 / 0.52",
+    "residual_regression": "0.31 / 0.33",
+    "mip": "0.50 / 0.74",
+    "flow": "0.32 / 0.55 / 0.66",
+}
+
+
+def waypoints_inside_t(policy, demos: probe.Demos, nfe=None, seed: int = 0) -> float:
+    """Fraction of predicted chunk waypoints inside the T at the validation states."""
+    generator = torch.Generator().manual_seed(seed)
+    chunks = policy.predict(demos.steps["histories"], nfe=nfe, generator=generator)
+    return float(probe.inside_t(demos.steps["histories"][:, -1], chunks).mean())
+
+
+def run(
+    seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=report.RESULTS_DIR, progress=True
+) -> list[dict]:
+    entries = [e for s in seeds for e in zoo.needs("nfe", (s,)) + [zoo.entry("regression", s)]]
+    zoo.prepare(entries, jobs, progress)
+    val = probe.validation_demos(probe.Demos.of(entries[0].dataset))
+    expert_inside = float(probe.inside_t(val.steps["histories"][:, -1], val.steps["chunks"]).mean())
+    rows = []
+    for e in entries:
+        policy = zoo.load(e)
+        for nfe in NFES[e.config.objective]:
+            result = evaluate(policy, episodes, seed=0, nfe=nfe, progress=False)
+            rows.append(
+                {
+                    "method": e.config.objective,
+                    "nfe": nfe,
+                    "seed": e.seed,
+                    **report.outcome(result, episodes),
+                    "validation_mse": round(probe.validation_mse(policy, val, nfe=nfe), 4),
+                    "waypoints_in_t": round(waypoints_inside_t(policy, val, nfe), 4),
+                    "expert_waypoints_in_t": round(expert_inside, 4),
+                }
+            )
+            print(rows[-1], flush=True)
+    summary = report.mean_std(
+        rows, ("method", "nfe"), ("success", "score", "validation_mse", "waypoints_in_t")
+    )
+    for s in summary:
+        s["paper_success"] = PAPER[s["method"]]
+    report.write_csv(out_dir / "nfe_runs.csv", rows)
+    report.write_csv(out_dir / "nfe.csv", summary)
+    plot(summary, expert_inside, out_dir / "nfe.png")
+    flow = zoo.load(zoo.entry("flow", seeds[0]))
+    plot_chunks(flow, val, out_dir / "nfe_chunks.png")
+    return rows
+
+
+def plot(summary: list[dict], expert_inside: float, path) -> None:
+    fig, axes = report.figure(1, 4, figsize=(14, 3.3))
+    panels = (
+        ("success", "closed-loop success"),
+        ("score", "mean max score"),
+        ("validation_mse", "validation MSE (normalised)"),
+        ("waypoints_in_t", "planned waypoints inside the T"),
+    )
+    for ax, (value, title) in zip(axes, panels, strict=True):
+        for method in NFES:
+            mine = [s for s in summary if s["method"] == method]
+            ax.errorbar(
+                [s["nfe"] for s in mine],
+                [s[f"{value}_mean"] for s in mine],
+                [s[f"{value}_std"] for s in mine],
+                fmt="-o",
+                ms=4,
+                capsize=2,
+                label=method,
+            )
+        ax.set(xscale="log", xticks=[1, 2, 3, 9], xticklabels=["1", "2", "3", "9"], xlabel="NFE")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[3].axhline(expert_inside, color="k", ls=":", label="expert")
+    axes[0].legend(fontsize=7)
+    axes[3].legend(fontsize=6)
+    report.save(fig, path)
+
+
+def plot_chunks(policy, val: probe.Demos, path, n_samples: int = 16, seed: int = 0) -> None:
+    """Rows: three validation states (a third, half and two thirds into the first episode);
+    columns: NFE 1, 3, 9; lines: ``n_samples`` sampled chunks (agent targets)."""
+    first = np.flatnonzero(val.steps["episode"] == 0)
+    picks = first[[len(first) // 3, len(first) // 2, 2 * len(first) // 3]]
+    fig, axes = report.figure(len(picks), 3, figsize=(7.5, 7.5))
+    for row, i in enumerate(picks):
+        history = val.steps["histories"][i]
+        state = history[-1]
+        for col, nfe in enumerate(NFES["flow"]):
+            generator = torch.Generator().manual_seed(seed)
+            chunks = policy.predict(
+                np.repeat(history[None], n_samples, 0), nfe=nfe, generator=generator
+            )
+            ax = axes[row, col]
+            ax.imshow(draw_scene(512, state[2:5], state[:2]), extent=(0, 512, 512, 0))
+            for chunk in chunks:
+                ax.plot(chunk[:, 0], chunk[:, 1], "-", color="#d62728", lw=0.8, alpha=0.7)
+            expert = val.steps["chunks"][i]
+            ax.plot(expert[:, 0], expert[:, 1], "-", color="k", lw=1.5)
+            cx, cy = np.clip(state[:2], 100, 412)  # a 200 px window around the agent
+            ax.set(xticks=[], yticks=[], xlim=(cx - 100, cx + 100), ylim=(cy + 100, cy - 100))
+            if row == 0:
+                ax.set_title(f"flow, NFE {nfe}", fontsize=9)
+    fig.suptitle(f"{n_samples} sampled chunks (red) and the expert's (black)", fontsize=9)
+    report.save(fig, path, dpi=90)

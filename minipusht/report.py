@@ -1,0 +1,102 @@
+"""Writing study results: CSV rows, mean ± std over seeds, and figures (Agg backend)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """Rows of equal keys to ``path`` (header from the union of keys, in first-seen order)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=names)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> list[dict]:
+    """Group ``rows`` by the keys ``by``; per group: ``n`` and mean / sample std (ddof 1) of
+    each key in ``values``. Groups keep their first-seen order. A group of one row takes the
+    row's ``<value>_se`` (e.g. a success rate's binomial standard error over episodes) as its
+    std where there is one, else 0; ``error`` says which."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in by), []).append(row)
+    out = []
+    for key, mine in groups.items():
+        summary = dict(zip(by, key, strict=True)) | {"n": len(mine)}
+        for name in values:
+            x = np.array([float(r[name]) for r in mine])
+            summary[f"{name}_mean"] = round(float(x.mean()), 4)
+            if len(x) > 1:
+                std = float(x.std(ddof=1))
+            else:
+                std = float(mine[0].get(f"{name}_se", 0.0))
+            summary[f"{name}_std"] = round(std, 4)
+        summary["error"] = "std over seeds" if len(mine) > 1 else "s.e. over episodes (1 seed)"
+        out.append(summary)
+    return out
+
+
+def success_se(success: float, episodes: int) -> float:
+    """Binomial standard error of a success rate measured over ``episodes`` episodes."""
+    return round(float(np.sqrt(success * (1 - success) / episodes)), 4)
+
+
+def outcome(result: dict, episodes: int) -> dict:
+    """The closed-loop columns of a study row from ``train_eval.evaluate``'s result."""
+    success = result["success"]
+    return {
+        "success": success,
+        "success_se": success_se(success, episodes),
+        "score": round(result["score"], 4),
+    }
+
+
+def figure(*args, **kwargs):
+    """``plt.subplots`` on the Agg backend (scripts write files; notebooks load them)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(*args, **kwargs)
+
+
+def save(fig, path: Path, dpi: int = 110) -> None:
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:
+    """Bar chart of ``summary[value_mean] ± value_std`` with one dot per row of ``rows`` whose
+    ``key`` equals the label (the seeds behind each bar)."""
+    x = np.arange(len(labels))
+    means = [s[f"{value}_mean"] for s in summary]
+    stds = [s[f"{value}_std"] for s in summary]
+    ax.bar(x, means, yerr=stds, capsize=3, color="#8fb3d9", edgecolor="#33577a")
+    if rows is not None:
+        for i, label in enumerate(labels):
+            ys = [float(r[value]) for r in rows if r[key] == label]
+            ax.plot(np.full(len(ys), i), ys, "k.", ms=4)
+    if len(labels) > 8:  # many bars: slanted labels, one line each
+        ax.set_xticks(x, labels, fontsize=7, rotation=35, ha="right")
+    else:
+        ax.set_xticks(x, [lab.replace("_", "\n").replace(" ", "\n") for lab in labels], fontsize=7)
+    ax.grid(axis="y", alpha=0.3)

@@ -1,0 +1,131 @@
+"""The policy zoo: every network the Push-T studies use, named once, trained once, cached.
+
+    python -m minipusht zoo --jobs 2                 # train whatever is missing, all studies
+    python -m minipusht zoo --study variants --list  # what one study needs, and what is cached
+
+A zoo entry is (``TrainConfig``, dataset, seed). ``train_eval.train`` keys its checkpoint
+cache by exactly that, so a policy that two studies share (the P1 MIP, say, is the baseline
+of the variants, loss, chunk and stabilise studies) is trained once; an interrupted
+``prepare`` resumes where it stopped. Every entry keeps the P1 defaults except the one thing
+its study varies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+from dataclasses import dataclass, replace
+
+from minipusht.policy import TrainConfig
+from minipusht.train_eval import DEFAULT_DATA, find_checkpoint, train
+
+CORE = ("regression", "flow", "mip")
+QUALITY_DATA = {
+    "deterministic": "deterministic_s0_n200",
+    "multimodal": "multimodal_s0_n200",
+    "noisy": "noisy_s0_n200",
+    "delayed": "delayed_s0_n200",
+}
+# Section 4.2's ablation ladder beyond P1's five objectives: (objective, variant).
+VARIANTS = (
+    ("tsd", None),
+    ("mip_nosup", "printed"),
+    ("mip_nosup", "end_to_end"),
+    ("mip_dagger", None),
+    ("residual_regression", "appendix"),
+    ("mip_obs", None),
+    ("mip_dagger_obs", None),
+)
+P1_OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
+HORIZONS = (1, 8, 16, 32)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One trained policy: its config, its demonstrations and its seed."""
+
+    config: TrainConfig
+    dataset: str = DEFAULT_DATA
+    seed: int = 0
+
+    @property
+    def label(self) -> str:
+        c = self.config
+        name = c.objective + (f"[{c.variant}]" if c.variant else "")
+        extras = [c.loss] if c.loss != "l2" else []
+        if c.horizon != TrainConfig.horizon:
+            extras.append(f"H={c.horizon}")
+        if self.dataset != DEFAULT_DATA:
+            extras.append(self.dataset)
+        return name + (f" ({', '.join(extras)})" if extras else "") + f" seed {self.seed}"
+
+
+def entry(objective: str, seed: int = 0, dataset: str = DEFAULT_DATA, **changes) -> Entry:
+    """The P1-default policy of ``objective`` with ``changes`` to its ``TrainConfig``."""
+    return Entry(replace(TrainConfig(objective=objective), **changes), dataset, seed)
+
+
+def needs(study: str, seeds: tuple[int, ...] = (0,)) -> list[Entry]:
+    """The zoo entries ``study`` evaluates (one per seed in ``seeds``)."""
+    if study not in STUDIES:
+        raise ValueError(f"unknown study {study!r}; valid: {', '.join(STUDIES)}")
+    return [e for seed in seeds for e in STUDIES[study](seed)]
+
+
+STUDIES = {
+    "p1": lambda s: [entry(o, s) for o in P1_OBJECTIVES],
+    "lipschitz": lambda s: [entry(o, s) for o in CORE],
+    "mean_action": lambda s: [entry("flow", s)],
+    "clusters": lambda s: [entry("flow", s), entry("flow", s, QUALITY_DATA["multimodal"])],
+    "deterministic": lambda s: (
+        [entry("flow", s)]
+        + [entry(o, s, QUALITY_DATA[d]) for d in ("multimodal", "deterministic") for o in CORE]
+    ),
+    "diversity": lambda s: [entry(o, s, QUALITY_DATA["multimodal"]) for o in CORE],
+    "off_manifold": lambda s: [entry(o, s) for o in P1_OBJECTIVES],
+    "nfe": lambda s: [entry(o, s) for o in ("flow", "straight_flow", "mip", "residual_regression")],
+    "stabilise": lambda s: [entry(o, s) for o in ("residual_regression", "mip", "tsd")],
+    "variants": lambda s: (
+        [entry(o, s) for o in P1_OBJECTIVES] + [entry(o, s, variant=v) for o, v in VARIANTS]
+    ),
+    "precision": lambda s: STUDIES["variants"](s),
+    "loss": lambda s: [entry(o, s, loss=n) for o in CORE for n in ("l2", "l1")],
+    "chunk": lambda s: [entry(o, s, horizon=h) for o in CORE for h in HORIZONS],
+    "knn": lambda s: [],  # no training: the demonstrations are the policy
+    "quality": lambda s: [entry(o, s, d) for d in QUALITY_DATA.values() for o in CORE],
+}
+
+
+def is_cached(e: Entry) -> bool:
+    from minipusht import data
+
+    return find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed) is not None
+
+
+def load(e: Entry):
+    """The trained ``ChunkPolicy`` of ``e`` (trains it first if it is not cached)."""
+    return train(e.config, e.dataset, e.seed, progress=False)[0]
+
+
+def _train_one(task: tuple[Entry, bool, int | None]) -> tuple[str, float]:
+    e, progress, threads = task
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    _, meta = train(e.config, e.dataset, e.seed, progress=progress)
+    return e.label, float(meta["train_seconds"])
+
+
+def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
+    """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each)."""
+    missing = list(dict.fromkeys(e for e in entries if not is_cached(e)))
+    if not missing:
+        return
+    print(f"training {len(missing)} policies ({jobs} at a time)", flush=True)
+    threads = 1 if jobs > 1 else None
+    tasks = [(e, progress and jobs == 1, threads) for e in missing]
+    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
+    with pool or contextlib.nullcontext():
+        for label, seconds in (pool.imap_unordered if pool else map)(_train_one, tasks):
+            print(f"  trained {label} in {seconds:.0f} s", flush=True)

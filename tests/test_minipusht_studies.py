@@ -1,0 +1,226 @@
+"""The Push-T studies' measurement tools on tiny inputs: projections, perturbations, the
+two-pass rewiring, nearest neighbours, routes, summaries, the zoo and the study CLI."""
+
+import numpy as np
+import pytest
+import torch
+
+from minipusht import data, probe, report, zoo
+from minipusht import train_eval as te
+from minipusht.ablations import NearestNeighbourPolicy
+from minipusht.env import PushTEnv, reset_state_of
+from minipusht.lipschitz import measure
+from minipusht.manifold import TWO_PASS, two_pass
+from minipusht.multimodality import FirstChunk, gaussian_separation, route, separation, winding
+from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig
+
+SMALL = "deterministic_s0_n200"
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return probe.Demos.of(SMALL)
+
+
+def untrained(objective: str, **changes) -> ChunkPolicy:
+    """A randomly initialised policy (seeded): enough wherever the weights do not matter."""
+    config = TrainConfig(objective=objective, hidden=16, depth=1, **changes)
+    torch.manual_seed(0)
+    net = ChunkPolicy.build_net(config)
+    obs = Normaliser(np.zeros(18), np.full(18, 512.0))
+    return ChunkPolicy(config, net, obs, Normaliser(np.zeros(2), np.full(2, 512.0)))
+
+
+def test_off_manifold_norm_is_the_distance_to_the_span():
+    rng = np.random.default_rng(0)
+    basis = rng.normal(size=(5, 3, 8))  # (B, k, D)
+    inside = np.einsum("bk,bkd->bd", rng.normal(size=(5, 3)), basis)
+    np.testing.assert_allclose(probe.off_manifold_norm(inside, basis), 0, atol=1e-9)
+    # An orthogonal offset of length 2 adds exactly 2.
+    q, _ = np.linalg.qr(basis[0].T, mode="complete")
+    out = inside[:1] + 2 * q[:, 3]
+    np.testing.assert_allclose(probe.off_manifold_norm(out, basis[:1]), [2.0], rtol=1e-9)
+    # k >= D spans everything: the reason k must stay well below the chunk's 32 dimensions.
+    full = rng.normal(size=(2, 8, 8))
+    np.testing.assert_allclose(probe.off_manifold_norm(rng.normal(size=(2, 8)), full), 0, atol=1e-8)
+
+
+def test_inside_t_at_the_block_and_far_away():
+    state = np.array([[50.0, 50.0, 256.0, 256.0, 0.3]])
+    env = PushTEnv()
+    env.reset(options={"reset_to_state": reset_state_of(state[0])})
+    corners = env.keypoints()
+    centre_of_bar = corners[:4].mean(0)
+    points = np.array([[centre_of_bar, [10.0, 10.0]]])
+    assert probe.inside_t(state, points).tolist() == [[True, False]]
+
+
+def test_reset_state_of_recreates_an_observed_state():
+    env = PushTEnv()
+    obs, _ = env.reset(seed=3)
+    again, _ = PushTEnv().reset(options={"reset_to_state": reset_state_of(obs)})
+    np.testing.assert_allclose(again[:4], obs[:4], atol=1e-6)
+    assert abs(np.angle(np.exp(1j * (again[4] - obs[4])))) < 1e-6
+
+
+def test_success_threshold_sets_reward_and_termination():
+    with pytest.raises(ValueError, match="success_threshold"):
+        PushTEnv(success_threshold=1.5)
+    env = PushTEnv(success_threshold=0.5)
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.array([50.0, 50.0]))
+    assert reward == pytest.approx(min(info["coverage"] / 0.5, 1.0))
+    assert terminated == (info["coverage"] > 0.5)
+
+
+def test_critical_states_are_sorted_and_perturbations_are_feasible(demos):
+    index, ambiguity = probe.critical_states(demos, n=5, candidates=300)
+    assert len(index) == 5 and np.all(np.diff(ambiguity) <= 0) and ambiguity[-1] > 0
+    zero = probe.perturbed_histories(demos, index[:2], n_perturb=3, eps=0.0)
+    # eps = 0: every "perturbed" rollout is the nominal one (the env is deterministic).
+    np.testing.assert_allclose(zero["perturbed"], zero["nominal"][:, None].repeat(3, 1))
+    # The history keeps the demonstration's state as its older entry.
+    np.testing.assert_allclose(zero["nominal"][:, 0], demos.steps["histories"][index[:2], -1])
+    moved = probe.perturbed_histories(demos, index[:2], n_perturb=3, eps=0.5, seed=1)
+    assert not np.allclose(moved["perturbed"], zero["perturbed"])
+
+
+def test_lipschitz_of_a_constant_policy(demos):
+    class Constant:
+        def predict(self, history, generator=None):
+            return np.full((len(history), 16, 2), 256.0)
+
+    probes = probe.perturbed_histories(demos, np.arange(3) * 50, n_perturb=4, eps=0.1)
+    out = measure(Constant(), demos, probes)
+    assert out["lipschitz_obs"] == 0.0  # no change of output at all
+    # As printed, the constant's imitation error over ||eta|| remains: the flaw it documents.
+    assert out["lipschitz_printed"] > out["imitation_error"] > 0
+
+
+@pytest.mark.parametrize("objective", TWO_PASS)
+def test_two_pass_at_zero_delta_is_the_objectives_own_sampler(objective, demos):
+    policy = untrained(objective)
+    history = demos.steps["histories"][:7]
+    _, second = two_pass(
+        policy, policy.encode_history(history), 0.0, torch.Generator().manual_seed(2)
+    )
+    expected = policy.predict(history, generator=torch.Generator().manual_seed(2))
+    np.testing.assert_allclose(policy.decode_chunks(second, history), expected)
+
+
+def test_nearest_neighbour_policy_returns_the_demonstration_at_k_1(demos):
+    knn = NearestNeighbourPolicy(demos, k=1)
+    rows = np.array([5, 400, 9000])
+    np.testing.assert_allclose(
+        knn.predict(demos.steps["histories"][rows]), demos.steps["chunks"][rows]
+    )
+
+
+def test_winding_and_route():
+    angles = np.linspace(0, 2 * np.pi, 100)
+    circle = np.column_stack([np.cos(angles), np.sin(angles), 0 * angles, 0 * angles, 0 * angles])
+    assert winding(circle, 99) == pytest.approx(2 * np.pi)
+    assert winding(circle[::-1], 99) == pytest.approx(-2 * np.pi)
+    assert [route(a) for a in (-3.0, 0.2, 3.0)] == ["clockwise", "none", "counter-clockwise"]
+
+
+def test_separation_tells_two_clusters_from_one():
+    rng = np.random.default_rng(0)
+    blob = rng.normal(size=(256, 6))
+    two = np.concatenate([blob[:128] - 4, blob[128:] + 4])
+    assert separation(two) > 2 * gaussian_separation(blob)
+    # One Gaussian blob scores about what its Gaussian reference scores.
+    assert separation(blob) == pytest.approx(gaussian_separation(blob), rel=0.25)
+
+
+def test_evaluate_from_start_states_with_a_first_chunk():
+    policy = untrained("regression")
+    start = np.array([[100.0, 100.0, 256.0, 256.0, 0.0]] * 2)
+    chunk = np.tile(np.array([[200.0, 120.0]]), (2, 16, 1))
+    r = te.evaluate(
+        FirstChunk(policy, chunk),
+        2,
+        start_states=start,
+        max_steps=8,
+        trajectories=True,
+        progress=False,
+    )
+    assert [len(s) for s in r["states"]] == [9, 9] and r["steps"].tolist() == [8, 8]
+    np.testing.assert_allclose(r["actions"][0], chunk[0, :8])  # the given chunk ran first
+    np.testing.assert_allclose(r["states"][0][0], start[0], atol=1e-6)
+
+
+def test_mean_std_uses_the_standard_error_of_a_single_run():
+    rows = [
+        {"m": "a", "success": 0.5, "success_se": 0.05},
+        {"m": "b", "success": 0.2},
+        {"m": "b", "success": 0.4},
+    ]
+    a, b = report.mean_std(rows, ("m",), ("success",))
+    assert a["success_std"] == 0.05 and a["error"].startswith("s.e.")
+    assert b["success_mean"] == 0.3 and b["success_std"] == pytest.approx(0.1414, abs=1e-4)
+    assert report.success_se(0.5, 100) == 0.05
+
+
+def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():
+    from toyexp import objectives
+
+    with pytest.raises(ValueError, match="valid: p1, lipschitz"):
+        zoo.needs("nope")
+    for study in zoo.STUDIES:
+        for e in zoo.needs(study):
+            module = objectives.get(e.config.objective)
+            assert e.config.variant is None or e.config.variant in module.VARIANTS
+            data.resolve(e.dataset)
+    # A field added to TrainConfig at its default leaves the cache key (and so every
+    # shipped checkpoint) unchanged.
+    sha = data.load(te.DEFAULT_DATA).sha256
+    for objective in zoo.P1_OBJECTIVES:
+        found = te.find_checkpoint(TrainConfig(objective=objective), sha, 0)
+        assert found is not None and found.parent == te.SHIPPED_DIR
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["zoo", "--study", "bogus"], "invalid choice: 'bogus'"),
+        (["lipschitz", "--episodes", "0"], "--episodes must be positive"),
+    ],
+)
+def test_study_cli_bad_arguments_exit_2(argv, message, capsys):
+    from minipusht.__main__ import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkeypatch):
+    """Both studies end to end on the shipped seed-0 policies, shrunk to a few states."""
+    from minipusht import lipschitz, manifold
+
+    monkeypatch.setattr(lipschitz, "N_STATES", 3)
+    monkeypatch.setattr(lipschitz, "N_PERTURB", 2)
+    monkeypatch.setattr(lipschitz, "EPSILONS", (0.1,))
+    rows = lipschitz.run(out_dir=tmp_path, progress=False)
+    assert [r["method"] for r in rows] == ["regression", "flow", "mip"]
+    assert all(r["lipschitz_obs"] > 0 for r in rows)
+    monkeypatch.setattr(manifold, "N_STATES", 3)
+    monkeypatch.setattr(manifold, "N_PERTURB", 2)
+    monkeypatch.setattr(manifold.probe, "VALIDATION", ("deterministic", 1, 1000))
+    rows = manifold.off_manifold(episodes=2, out_dir=tmp_path, progress=False)
+    assert len(rows) == 7  # five objectives, flow at three NFEs
+    # More neighbours span more: the norm can only shrink as k grows.
+    assert all(r["off_manifold_k2"] >= r["off_manifold_k4"] >= r["off_manifold_k8"] for r in rows)
+    written = {p.name for p in tmp_path.iterdir()}
+    assert {"lipschitz.csv", "lipschitz.png", "off_manifold.csv", "off_manifold.png"} <= written
+
+
+def test_knn_study_writes_its_results(tmp_path, monkeypatch):
+    from minipusht import ablations
+
+    monkeypatch.setattr(ablations.zoo, "HORIZONS", (8,))
+    rows = ablations.knn(episodes=3, out_dir=tmp_path, progress=False)
+    assert rows[0]["horizon"] == 8 and 0 <= rows[0]["success"] <= 1
+    assert (tmp_path / "knn.png").exists()
