@@ -73,6 +73,7 @@ def _train_config(args: argparse.Namespace):
         batch_size=args.batch_size or defaults.batch_size,
         action_frame=args.action_frame or defaults.action_frame,
         ema=args.ema,
+        lr_schedule=args.lr_schedule,
     )
 
 
@@ -245,6 +246,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--action-frame", choices=ACTION_FRAMES, default=None)
     p.add_argument("--ema", type=float, default=None, help="weight EMA decay (e.g. 0.999)")
+    p.add_argument(
+        "--lr-schedule", choices=("constant", "cosine"), default="constant", help="Adam's rate"
+    )
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
     _add_run_options(p)
     p.set_defaults(func=_train)

@@ -61,12 +61,16 @@ def mean_action(seeds=(0,), jobs=1, episodes=100, out_dir=report.RESULTS_DIR, pr
 DET_STREAM, DET_ATTEMPTS, DET_MIN_DEMOS = 3, 200, 50
 
 
-def relabel(policy, attempts: int = DET_ATTEMPTS, seed: int = 0) -> data.Dataset | None:
+def relabel(
+    policy, attempts: int = DET_ATTEMPTS, seed: int = 0, progress: bool = True
+) -> data.Dataset | None:
     """Appendix algorithm "Deterministic Dataset Generation": roll ``policy`` out at z = 0 from
     ``attempts`` fresh initial states (reset seeds of a stream of their own) and keep the
     successes as demonstrations; ``None`` when fewer than ``DET_MIN_DEMOS`` succeed."""
     seeds = [data.stream_seed(DET_STREAM, seed, i) for i in range(attempts)]
-    r = evaluate(policy, attempts, reset_seeds=seeds, noise="zero", trajectories=True)
+    r = evaluate(
+        policy, attempts, reset_seeds=seeds, noise="zero", trajectories=True, progress=progress
+    )
     keep = np.flatnonzero(r["successes"])
     if len(keep) < DET_MIN_DEMOS:
         return None
@@ -93,7 +97,7 @@ def deterministic(seeds=(0,), jobs=1, episodes=100, out_dir=report.RESULTS_DIR, 
     rows = []
     for e in entries:
         if e.config.objective == "flow" and e.dataset == zoo.DEFAULT_DATA:
-            relabelled = relabel(zoo.load(e), seed=e.seed)
+            relabelled = relabel(zoo.load(e), seed=e.seed, progress=progress)
             kept = 0 if relabelled is None else relabelled.n_episodes
             print(f"z = 0 relabelling, seed {e.seed}: {kept} of {DET_ATTEMPTS} succeed", flush=True)
             rows.append(
