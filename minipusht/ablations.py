@@ -66,11 +66,13 @@ def _label(e: zoo.Entry) -> str:
     return e.config.objective + (f"[{e.config.variant}]" if e.config.variant else "")
 
 
-def _bars(summary, label_key, path, title, paper=None) -> None:
+def _bars(summary, rows, label_key, path, title, paper=None) -> None:
+    """Success and score bars per label, one dot per seed when there are several."""
     labels = [str(s[label_key]) for s in summary]
+    several = len(rows) > len(summary)
     fig, axes = report.figure(1, 2, figsize=(max(8, 0.9 * len(labels) + 3), 3.6))
     for ax, value in zip(axes, ("success", "score"), strict=True):
-        report.bars(ax, labels, summary, value)
+        report.bars(ax, labels, summary, value, rows if several else None, label_key)
         ax.set_title(f"{title}: {value}", fontsize=9)
         ax.set_ylim(0, 1.05)
     for i, label in enumerate(labels):
@@ -95,7 +97,7 @@ def variants(seeds=(0,), jobs=1, episodes=100, out_dir=report.RESULTS_DIR, progr
         r["label"] = r["method"] + (f" NFE {r['nfe']}" if r["nfe"] != "" else "")
     summary = report.mean_std(rows, ("label",), ("success", "score"))
     report.write_csv(out_dir / "variants.csv", summary)
-    _bars(summary, "label", out_dir / "variants.png", "objectives and variants", PAPER_C1)
+    _bars(summary, rows, "label", out_dir / "variants.png", "objectives and variants", PAPER_C1)
     return rows
 
 
@@ -111,7 +113,7 @@ def loss(seeds=(0,), jobs=1, episodes=100, out_dir=report.RESULTS_DIR, progress=
     )
     summary = report.mean_std(rows, ("label",), ("success", "score"))
     report.write_csv(out_dir / "loss.csv", summary)
-    _bars(summary, "label", out_dir / "loss.png", "L1 vs L2 training loss")
+    _bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss")
     return rows
 
 
@@ -128,7 +130,7 @@ def quality(seeds=(0,), jobs=1, episodes=100, out_dir=report.RESULTS_DIR, progre
     )
     summary = report.mean_std(rows, ("label",), ("success", "score"))
     report.write_csv(out_dir / "quality.csv", summary)
-    _bars(summary, "label", out_dir / "quality.png", "expert style (200 demos each)")
+    _bars(summary, rows, "label", out_dir / "quality.png", "expert style (200 demos each)")
     return rows
 
 
