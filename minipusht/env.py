@@ -11,6 +11,13 @@ sequence of actions gives the same trajectory. Differences that do not touch the
 - rendering is a small numpy rasteriser (no window, no pygame).
 
 Coordinates are pixels with y pointing down in rendered images (row = y), as in the reference.
+
+Why pymunk is pinned to 7.3.1 (``requirements.txt``): the trajectories are only the reference's
+if Chipmunk solves contacts the same way. Under pymunk 7.3.1 every state of the reference
+episodes in ``tests/data/pusht_reference.npz`` (recorded with gym-pusht 0.1.8 on pymunk 6.11)
+is reproduced bit for bit; pymunk 7.4.0 changed the contact solution, and on those episodes
+the block then drifts from the reference by up to tens of pixels once the agent pushes it
+(``tests/test_minipusht_reference.py`` fails). Nothing in this file differs between the two.
 """
 
 from __future__ import annotations
