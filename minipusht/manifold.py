@@ -26,7 +26,6 @@ import torch
 
 from minipusht import probe, report, zoo
 from minipusht.train_eval import evaluate
-from toyexp.objectives._common import DEFAULT_T_STAR, at_time
 
 N_STATES, N_PERTURB, EPS = 100, 8, 0.1
 K_NEIGHBOURS, K_HEADLINE = (2, 4, 8), 4
@@ -105,19 +104,28 @@ TWO_PASS = ("residual_regression", "mip", "tsd")
 def two_pass(policy, obs: torch.Tensor, delta: float, generator: torch.Generator):
     """(perturbed first pass, second pass) in network units for RR (main), MIP and TSD (main).
 
-    At ``delta = 0`` this is each objective's own ``sample`` (default options, same generator):
-    TSD's z is drawn first, as its sampler draws it, then ``xi``.
+    Each objective's own ``sample`` (default options) with its ``perturb`` hook adding
+    ``delta * xi`` to the first pass; ``xi`` is drawn from ``generator`` after the sampler's own
+    draws (TSD's z), so at ``delta = 0`` the second pass is the objective's plain sample.
     """
     name = policy.config.objective
     if name not in TWO_PASS or policy.config.variant not in (None, "main"):
         raise ValueError(f"two_pass needs one of {', '.join(TWO_PASS)} (main variant)")
-    shape = (obs.shape[0], policy.config.horizon, 2)
-    noisy = name == "tsd"
-    z = torch.randn(shape, generator=generator) if noisy else torch.zeros(shape)
-    first = at_time(policy.net, obs, z if noisy else torch.zeros(shape), 0.0)
-    first = first + delta * torch.randn(shape, generator=generator)
-    x = DEFAULT_T_STAR * first + ((1 - DEFAULT_T_STAR) * z if noisy else 0.0)
-    return first, at_time(policy.net, obs, x, DEFAULT_T_STAR)
+    perturbed = []
+
+    def perturb(first: torch.Tensor) -> torch.Tensor:
+        perturbed.append(first + delta * torch.randn(first.shape, generator=generator))
+        return perturbed[0]
+
+    second = policy.objective.sample(
+        policy.net,
+        obs,
+        (policy.config.horizon, 2),
+        generator=generator,
+        perturb=perturb,
+        **policy.config.objective_kwargs(),
+    )
+    return perturbed[0], second
 
 
 class PerturbedFirstPass:

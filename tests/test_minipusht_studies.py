@@ -108,6 +108,29 @@ def test_two_pass_at_zero_delta_is_the_objectives_own_sampler(objective, demos):
     np.testing.assert_allclose(policy.decode_chunks(second, history), expected)
 
 
+@pytest.mark.parametrize("objective", TWO_PASS)
+def test_two_pass_perturbs_the_first_pass_by_delta_xi(objective, demos):
+    """The first pass moves by delta * xi (xi drawn after the sampler's own z for TSD), and the
+    second pass is the objective's sampler fed that perturbed first pass."""
+    policy = untrained(objective)
+    obs = policy.encode_history(demos.steps["histories"][:7])
+    first, second = two_pass(policy, obs, 0.5, torch.Generator().manual_seed(2))
+    plain, _ = two_pass(policy, obs, 0.0, torch.Generator().manual_seed(2))
+    replay = torch.Generator().manual_seed(2)
+    if objective == "tsd":
+        torch.randn(first.shape, generator=replay)  # TSD's z
+    # Same operations on the same numbers: exact.
+    assert torch.equal(first, plain + 0.5 * torch.randn(first.shape, generator=replay))
+    fed = policy.objective.sample(
+        policy.net,
+        obs,
+        (policy.config.horizon, 2),
+        generator=torch.Generator().manual_seed(2),
+        perturb=lambda _: first,
+    )
+    assert torch.equal(second, fed)
+
+
 def test_nearest_neighbour_policy_returns_the_demonstration_at_k_1(demos):
     knn = NearestNeighbourPolicy(demos, k=1)
     rows = np.array([5, 400, 9000])

@@ -9,6 +9,8 @@ learning, stochasticity injection, supervised iterative computation), ``DEFAULT_
         -> (B, *act_shape)
 
 with the network protocol ``net(obs (B, obs_dim), x (B, *act_shape), t (B,)) -> (B, *act_shape)``.
+The two-pass objectives' ``sample`` also takes ``perturb=None``, a callable applied to the first
+pass's output before anything uses it (the perturbed-first-pass study, claim A4).
 Hyper-parameters are keyword arguments with the paper's defaults (``t_star=0.9``; ``obs_noise``
 defaults to 1 - t_star; ``variant=`` where the paper gives two versions).
 

@@ -11,10 +11,15 @@ policy) and "mean" (the average over ``n_samples`` = 64 integrated draws, the pa
 action" of Table B). With z ~ N(0, I) and exact integration the samples follow a | o, modes
 included (claim T3).
 
+``time_sampling`` chooses the law of t in training: ``"uniform"`` (the paper's), ``"logit_normal"``
+(t = sigmoid(n), n ~ N(0, 1), more weight on the middle of the path, as in rectified-flow image
+models) or ``"beta"`` (t = 0.999 (1 - u), u ~ Beta(1.5, 1), more weight on the noisy end, as in
+pi0's action expert); an option for the Push-T recipe search, not part of the paper's method.
+
 The L1 option replaces the squared error with the absolute error; it has no flow-matching
 derivation (the paper's toy appendix says as much) and is offered for the loss ablation only.
 
-Draw order per call of ``loss``: z (shape of ``act``), then t (shape (B,)).
+Draw order per call of ``loss``: z (shape of ``act``), then t's draw (shape (B,)).
 The authors' public code takes the L2 norm over the action dimension and squares it, which
 equals the summed squared error used here.
 
@@ -32,15 +37,34 @@ DEFAULT_NFE = 9
 VALID_NFE = AtLeast(1)
 NOISE_MODES = ("gaussian", "zero", "mean")
 DEFAULT_NOISE = "gaussian"
+TIME_SAMPLINGS = ("uniform", "logit_normal", "beta")
+
+
+def sample_time(n: int, time_sampling: str, generator, like: torch.Tensor) -> torch.Tensor:
+    """(n,) training times in [0, 1] drawn by ``time_sampling`` (see the module docstring)."""
+    kw = {"generator": generator, "dtype": like.dtype, "device": like.device}
+    if time_sampling == "uniform":
+        return torch.rand(n, **kw)
+    if time_sampling == "logit_normal":
+        return torch.sigmoid(torch.randn(n, **kw))
+    if time_sampling == "beta":  # Beta(1.5, 1) by its inverse CDF, u = U^(1 / 1.5)
+        return 0.999 * (1 - torch.rand(n, **kw) ** (1 / 1.5))
+    raise ValueError(f"flow: unknown time_sampling {time_sampling!r}; valid: {TIME_SAMPLINGS}")
 
 
 def loss(
-    net, obs: torch.Tensor, act: torch.Tensor, *, generator=None, norm: str = "l2"
+    net,
+    obs: torch.Tensor,
+    act: torch.Tensor,
+    *,
+    generator=None,
+    norm: str = "l2",
+    time_sampling: str = "uniform",
 ) -> torch.Tensor:
-    """|| b(o, I_t, t) - (a - z) || with t ~ U[0, 1], z ~ N(0, I)."""
+    """|| b(o, I_t, t) - (a - z) || with t ~ U[0, 1] (or ``time_sampling``), z ~ N(0, I)."""
     check_batch(obs, act)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
-    t = torch.rand(act.shape[0], generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
+    t = sample_time(act.shape[0], time_sampling, generator, act)
     t_ = t.view(-1, *([1] * (act.dim() - 1)))
     interpolant = t_ * act + (1 - t_) * z
     return error(net(obs, interpolant, t), act - z, norm)

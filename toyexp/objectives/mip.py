@@ -65,12 +65,18 @@ def sample(
     noise=None,
     generator=None,
     t_star: float = DEFAULT_T_STAR,
+    perturb=None,
 ):
-    """a0 = pi(o, 0, 0); a = pi(o, t* a0 + (1 - t*) z, t*) with z = 0 by default."""
+    """a0 = pi(o, 0, 0); a = pi(o, t* a0 + (1 - t*) z, t*) with z = 0 by default.
+
+    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
+    """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     noise = choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
     a0 = at_time(net, obs, zeros, 0.0)
+    a0 = a0 if perturb is None else perturb(a0)
     if nfe == 1:
         return a0
     x = t_star * a0

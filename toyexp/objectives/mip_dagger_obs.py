@@ -61,8 +61,14 @@ def sample(
     noise=None,
     generator=None,
     t_star: float = DEFAULT_T_STAR,
+    perturb=None,
 ):
-    """MIP-Dagger's inference (the perturbation is training-only): a = pi(o, t* p, t*)."""
+    """MIP-Dagger's inference (the perturbation is training-only): a = pi(o, t* p, t*).
+
+    ``perturb`` (for studies): applied to p before anything uses it, as in ``mip_dagger``.
+    """
     choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
-    return mip_dagger.sample(net, obs, act_shape, nfe=nfe, noise=noise, t_star=t_star)
+    return mip_dagger.sample(
+        net, obs, act_shape, nfe=nfe, noise=noise, t_star=t_star, perturb=perturb
+    )

@@ -63,10 +63,16 @@ def sample(
     noise=None,
     generator=None,
     t_star: float = DEFAULT_T_STAR,
+    perturb=None,
 ):
-    """p = pi(o, 0, 0); a = pi(o, p, t*); ``nfe = 1`` returns p / t*."""
+    """p = pi(o, 0, 0); a = pi(o, p, t*); ``nfe = 1`` returns p / t*.
+
+    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
+    """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
     first = at_time(net, obs, zeros, 0.0)
+    first = first if perturb is None else perturb(first)
     return first / t_star if nfe == 1 else at_time(net, obs, first, t_star)

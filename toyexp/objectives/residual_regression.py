@@ -82,13 +82,19 @@ def sample(
     generator=None,
     t_star: float = DEFAULT_T_STAR,
     variant: str = "main",
+    perturb=None,
 ):
-    """Main: pi(o, t* a0, t*); appendix: pi(o, p, t*); ``nfe = 1`` returns the first pass."""
+    """Main: pi(o, t* a0, t*); appendix: pi(o, p, t*); ``nfe = 1`` returns the first pass.
+
+    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
+    """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     check_variant(NAME, variant, VARIANTS)
     zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
     first = at_time(net, obs, zeros, 0.0)
+    first = first if perturb is None else perturb(first)
     if variant == "main":
         return first if nfe == 1 else at_time(net, obs, t_star * first, t_star)
     return first / t_star if nfe == 1 else at_time(net, obs, first, t_star)

@@ -91,13 +91,19 @@ def sample(
     generator=None,
     t_star: float = DEFAULT_T_STAR,
     variant: str = "main",
+    perturb=None,
 ):
-    """Two passes sharing one z; see the module docstring for each variant's second input."""
+    """Two passes sharing one z; see the module docstring for each variant's second input.
+
+    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
+    """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     noise = choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     check_variant(NAME, variant, VARIANTS)
     z = initial_noise(noise, (obs.shape[0], *action_shape(act_shape)), generator, obs)
     first = at_time(net, obs, z, 0.0)
+    first = first if perturb is None else perturb(first)
     if variant == "main":
         return first if nfe == 1 else at_time(net, obs, t_star * first + (1 - t_star) * z, t_star)
     return first / t_star if nfe == 1 else at_time(net, obs, first + (1 - t_star) * z, t_star)
