@@ -42,7 +42,12 @@ def tightness(tight_rows: list[dict[str, object]], scalar: dict[str, np.ndarray]
         axes[1].plot(scalar["kappa"], scalar[key], ls, color="C0", label=BOUND_LABELS[key])
     k = scalar["kappa"]
     axes[1].plot(k, np.sqrt(k) / 2, color="gray", lw=0.8, label="sqrt(kappa)/2")
-    axes[1].set(xscale="log", yscale="log", xlabel="kappa (variance 1/kappa -> 0 to the right)")
+    axes[1].set(
+        xscale="log",
+        yscale="log",
+        xlabel="kappa (variance 1/kappa -> 0 to the right)",
+        ylabel="bound / true",
+    )
     axes[1].set_title("scalar N(mu(o), 1/kappa): exact quadrature")
     axes[1].legend(fontsize=7)
     fig.tight_layout()

@@ -301,23 +301,28 @@ def summarize(rows: list[dict]) -> list[dict]:
     return out
 
 
-def fmt(mean: float, std: float) -> str:
-    """``"0.0123 ± 0.0004"``, with fewer decimals for large values."""
+def fmt(mean: float, std: float, n: int = 2) -> str:
+    """``"0.0123 ± 0.0004"``, with fewer decimals for large values; the bare mean when it
+    comes from ``n = 1`` seed (there is no spread to show)."""
     if math.isnan(mean):
         return "-"
     digits = 0 if abs(mean) >= 100 else 3 if abs(mean) >= 1 else 4
+    if n < 2:
+        return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
 def table(summary: list[dict], metrics, show: tuple[str, ...]) -> str:
-    """A plain-text table: one line per summary row, ``metrics`` as mean ± std columns;
+    """A plain-text table: one line per summary row, ``metrics`` as mean ± std columns (the
+    bare value for a single seed, with ``(1 seed)`` in the header when no row has more);
     ``show`` lists the grouping keys that vary and so get their own column."""
-    head = ["objective", *show, *metrics]
+    single = all(r.get("n", 2) < 2 for r in summary)
+    head = ["objective (1 seed)" if single else "objective", *show, *metrics]
     lines = [
         [
             r["objective"],
             *(str(r[k]) for k in show),
-            *(fmt(r[f"{m}_mean"], r[f"{m}_std"]) for m in metrics),
+            *(fmt(r[f"{m}_mean"], r[f"{m}_std"], r.get("n", 2)) for m in metrics),
         ]
         for r in summary
     ]

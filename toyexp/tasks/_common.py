@@ -115,8 +115,18 @@ def grid(low: float, high: float, n: int) -> torch.Tensor:
     return torch.linspace(low, high, n).reshape(-1, 1)
 
 
+def seeds_label(rows: list[dict]) -> str:
+    """What the bars of ``rows`` show: ``"mean ± std over n seeds"``, or ``"one seed"``."""
+    counts = {r.get("n", 2) for r in rows}
+    if counts == {1}:
+        return "one seed, no error bar"
+    n = min(counts)
+    return f"mean ± std over {n} seeds" if len(counts) == 1 else f"mean ± std over >= {n} seeds"
+
+
 def bar_chart(ax, summary: list[dict], metric: str, log: bool = True) -> None:
-    """Bars of ``metric`` (mean ± std over seeds) for every non-reference row of ``summary``."""
+    """Bars of ``metric`` (mean ± std over seeds, or one seed's value without an error bar)
+    for every non-reference row of ``summary``."""
     rows = [r for r in summary if not r["objective"].startswith("ref:")]
     labels = [
         r["objective"] + ("" if r.get("cond") in (None, "film") else f" [{r['cond']}]")
@@ -125,10 +135,11 @@ def bar_chart(ax, summary: list[dict], metric: str, log: bool = True) -> None:
     ax.bar(
         range(len(rows)),
         [r[f"{metric}_mean"] for r in rows],
-        yerr=[r[f"{metric}_std"] for r in rows],
+        yerr=[r[f"{metric}_std"] if r.get("n", 2) > 1 else 0.0 for r in rows],
         color="tab:blue",
     )
     if log:
         ax.set_yscale("log")
     ax.set_xticks(range(len(rows)), labels, rotation=60, ha="right", fontsize=7)
-    ax.set_title(f"{metric} (mean ± std over seeds)")
+    ax.set_ylabel(metric)
+    ax.set_title(f"{metric} ({seeds_label(rows)})")

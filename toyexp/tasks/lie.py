@@ -164,10 +164,11 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
             pred = preds[label]["pred"]
             axes[0].plot(alphas, per_component(pred, data)["proj"], marker="o", label=label)
             axes[1].plot(pred[:, -1, 0], pred[:, -1, 1], lw=0.8, label=label)
-    axes[0].set_xlabel("alpha_i")
+    axes[0].set(xlabel="alpha_i (rotation speed)", ylabel="mean projection error")
     axes[0].set_title("projection error per component")
     axes[0].legend(fontsize=7)
     axes[1].set_aspect("equal")
+    axes[1].set(xlabel="f_8 coordinate 1", ylabel="f_8 coordinate 2")
     axes[1].set_title("fastest component f_8(c) in its plane")
     bar_chart(axes[2], summary, "proj_mean")
     bar_chart(axes[3], summary, "l2")

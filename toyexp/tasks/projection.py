@@ -220,6 +220,8 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
         axes[1].axvline(j / 10, color="0.8", lw=0.5)
     axes[1].set_yscale("log")
     axes[1].set_title("||(I - P_i(c)) g_hat|| / ||g_hat|| along c")
+    axes[0].set(xlabel="c (observation)", ylabel="g_0(c) (action coordinate 0)")
+    axes[1].set(xlabel="c (observation)", ylabel="fraction off the own subspace")
     bar_chart(axes[2], summary, "boundary")
     bar_chart(axes[3], summary, "subspace_pred")
     fig.tight_layout()

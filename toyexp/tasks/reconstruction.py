@@ -72,7 +72,7 @@ CURVES = ("regression", "flow@9", "flow@9:zero", "straight_flow", "mip", "mip@1"
 
 def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
     """Truth, training points and the predictions of a few objectives; error |f_hat - f|
-    along c; and the L2 error of every objective (mean ± std over seeds)."""
+    along c; and the L2 error of every objective (mean ± std over seeds, or one seed's value)."""
     import matplotlib.pyplot as plt
 
     c = data.eval_obs[:, 0]
@@ -88,6 +88,8 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
     axes[0].legend(fontsize=7)
     axes[1].set_yscale("log")
     axes[1].set_title("|f_hat(c) - f(c)|")
+    axes[0].set(xlabel="c (observation)", ylabel="f(c) (action)")
+    axes[1].set(xlabel="c (observation)", ylabel="absolute error")
     bar_chart(axes[2], summary, "l2")
     fig.tight_layout()
     if path is not None:

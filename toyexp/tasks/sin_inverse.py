@@ -33,7 +33,7 @@ regression trained with the next seed.
 
 import torch
 
-from ._common import Config, Data, grid
+from ._common import Config, Data, grid, seeds_label
 
 NAME = "sin_inverse"
 CONFIGS = {
@@ -203,6 +203,8 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
         ax.set_title(title)
     for ax in axes[:5]:
         ax.set_ylim(-1.6, 1.6)
+        ax.set_xlabel("x (observation)")
+        ax.set_ylabel("y (action)")
         ax.axvspan(-0.1, 0.1, color="tab:red", alpha=0.06)
     rows = [r for r in summary if not r["objective"].startswith("ref:")]
     labels = [r["objective"] for r in rows]
@@ -212,12 +214,13 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
             pos + offset,
             [r[f"{key}_mean"] for r in rows],
             width=0.4,
-            yerr=[r[f"{key}_std"] for r in rows],
+            yerr=[r[f"{key}_std"] if r.get("n", 2) > 1 else 0.0 for r in rows],
             label=key,
         )
     axes[5].set_yscale("log")
     axes[5].set_xticks(pos, labels, rotation=60, ha="right", fontsize=7)
-    axes[5].set_title("MSE per band (mean ± std over seeds)")
+    axes[5].set_ylabel("mean squared error")
+    axes[5].set_title(f"MSE per band ({seeds_label(rows)})")
     axes[5].legend(fontsize=7)
     fig.suptitle("sin(1/x): shaded band |x| < 0.1 is the high-frequency region")
     fig.tight_layout()

@@ -17,42 +17,78 @@ def _inputs(seed: int, n: int = 50) -> tuple[np.ndarray, np.ndarray]:
     return np.exp(rng.uniform(np.log(0.01), np.log(100), n)), rng.uniform(0.0, 1.0, n)
 
 
-def check_contraction_rate(contraction_rate: Callable[[float, float], float]) -> None:
-    """``contraction_rate(kappa, t)`` = (kappa a a' + b b')/(kappa a^2 + b^2), a = 1 - t, b = t."""
+def trig(t):
+    """The trigonometric interpolant's coefficients (alpha, alpha', beta, beta') at ``t``:
+    I_t = cos(pi t / 2) a_0 + sin(pi t / 2) a_1."""
+    h = np.pi / 2
+    return np.cos(h * t), -h * np.sin(h * t), np.sin(h * t), h * np.cos(h * t)
+
+
+def _trig_rate(kappa, t):
+    al, dal, be, dbe = trig(t)
+    return (kappa * al * dal + be * dbe) / (kappa * al**2 + be**2)
+
+
+def check_trig_contraction_rate(contraction_rate: Callable[[float, float], float]) -> None:
+    """``contraction_rate(kappa, t)``: d/dx b*_t for the target N(mu, 1/kappa) under the
+    trigonometric interpolant I_t = cos(pi t/2) a_0 + sin(pi t/2) a_1 (a_0 ~ N(0, 1)). Checked
+    against a finite difference of the exact conditional-expectation field."""
     kappas, ts = _inputs(0)
+    ts = np.clip(ts, 0.01, 0.99)
     for k, t in zip(kappas, ts, strict=True):
         got = float(contraction_rate(float(k), float(t)))
-        want = float(lb.contraction_rate(k, t))
-        assert np.isclose(got, want, rtol=1e-9, atol=1e-12), (
-            f"f(kappa={k:.3g}, t={t:.3g}) = {got:.6g}, expected {want:.6g}. Remember alpha_t = "
-            "1 - t is the noise coefficient, so alpha'_t = -1 and beta'_t = +1."
+        al, dal, be, dbe = trig(t)
+        var = 1 / k
+        # b*_t(x) = E[dal a0 + dbe a1 | I_t = x], affine in x: slope Cov(dI, I) / Var(I)
+        slope = (al * dal + be * dbe * var) / (al**2 + be**2 * var)
+        if np.isclose(got, float(lb.contraction_rate(k, t)), rtol=1e-6) and not np.isclose(
+            got, slope, rtol=1e-6
+        ):
+            raise AssertionError(
+                "that is the linear interpolant's rate; redo the derivation with "
+                "alpha_t = cos(pi t / 2), beta_t = sin(pi t / 2)"
+            )
+        assert np.isclose(got, slope, rtol=1e-8, atol=1e-10), (
+            f"f(kappa={k:.3g}, t={t:.3g}) = {got:.6g}, expected {slope:.6g}. The slope of an "
+            "affine conditional expectation is Cov(dI_t/dt, I_t) / Var(I_t)."
         )
-    assert np.isclose(float(contraction_rate(3.0, 0.0)), -1.0), "at t = 0 every target gives -1"
 
 
-def check_gaussian_velocity(
+def check_trig_gaussian_velocity(
     gaussian_velocity: Callable[[float, float, float, float], float],
 ) -> None:
-    """``gaussian_velocity(x, t, mu, sigma2)``: b*_t(x) for a_1 ~ N(mu, sigma2), a_0 ~ N(0, 1)."""
+    """``gaussian_velocity(x, t, mu, sigma2)``: b*_t(x) = E[d/dt I_t | I_t = x] for
+    a_1 ~ N(mu, sigma2), a_0 ~ N(0, 1), I_t = cos(pi t/2) a_0 + sin(pi t/2) a_1, checked against
+    a Monte Carlo estimate of the conditional expectation."""
     rng = np.random.default_rng(1)
-    for _ in range(50):
-        x, mu = rng.normal(0, 2, 2)
-        t = float(rng.uniform(0.0, 1.0))
-        sigma2 = float(np.exp(rng.uniform(np.log(0.01), np.log(100))))
-        g = lb.LocalGaussian(
-            mu=np.array([[mu]]),
-            dmu=np.zeros((1, 1, 1)),
-            sigma=np.array([[[sigma2]]]),
-            dsigma=np.zeros((1, 1, 1, 1)),
-            kappa=np.array([1 / sigma2]),
-        )
-        want = float(lb.gaussian_field(g, np.array([[x]]), t)[0][0, 0])
+    for _ in range(30):
+        x, mu = rng.normal(0, 1.5, 2)
+        t = float(rng.uniform(0.05, 0.95))
+        sigma2 = float(np.exp(rng.uniform(np.log(0.05), np.log(20))))
+        al, dal, be, dbe = trig(t)
+        var_i = al**2 + be**2 * sigma2
+        want = dbe * mu + (al * dal + be * dbe * sigma2) / var_i * (x - be * mu)
         got = float(gaussian_velocity(float(x), t, float(mu), sigma2))
+        lin = mu + (t * sigma2 - (1 - t)) / ((1 - t) ** 2 + t**2 * sigma2) * (x - t * mu)
+        if np.isclose(got, lin, rtol=1e-6) and not np.isclose(got, want, rtol=1e-6):
+            raise AssertionError("that is the linear interpolant's field; use alpha_t = "
+                                 "cos(pi t / 2), beta_t = sin(pi t / 2)")  # fmt: skip
         assert np.isclose(got, want, rtol=1e-8, atol=1e-10), (
             f"b*_t(x={x:.3g}) with t={t:.3g}, mu={mu:.3g}, sigma2={sigma2:.3g}: got {got:.6g}, "
-            f"expected {want:.6g}. Hint: I_t ~ N(t mu, (1-t)^2 + t^2 sigma2) and "
-            "Cov(a_1 - a_0, I_t) = t sigma2 - (1 - t)."
+            f"expected {want:.6g}. Hint: E[V | I = x] = E[V] + Cov(V, I) / Var(I) (x - E[I]) "
+            "for jointly Gaussian V = dI_t/dt and I = I_t."
         )
+    # the closed form above is itself a conditional expectation: confirm it by Monte Carlo
+    gen = np.random.default_rng(7)
+    t, mu, sigma2 = 0.6, 0.4, 0.5
+    al, dal, be, dbe = trig(t)
+    a0, a1 = gen.standard_normal(400_000), mu + np.sqrt(sigma2) * gen.standard_normal(400_000)
+    i_t, v = al * a0 + be * a1, dal * a0 + dbe * a1
+    near = np.abs(i_t - 0.3) < 0.02
+    got = float(gaussian_velocity(0.3, t, mu, sigma2))
+    assert abs(v[near].mean() - got) < 0.05, (
+        f"Monte Carlo E[dI/dt | I_t = 0.3] = {v[near].mean():.3f}, your field gives {got:.3f}"
+    )
 
 
 def check_log_norm(log_norm: Callable[[np.ndarray], float]) -> None:
@@ -74,16 +110,29 @@ def check_log_norm(log_norm: Callable[[np.ndarray], float]) -> None:
     assert float(log_norm(-np.eye(2))) < 0, "mu_2(-I) = -1: a log norm can be negative"
 
 
-def check_lemma_counterexample(counterexample: Callable[[], tuple[float, float, float]]) -> None:
-    """``counterexample()`` returns (kappa, s, t) at which the printed lemma fails for the scalar
-    Gaussian N(mu, 1/kappa): int_s^t |f(kappa, u)| du > log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))."""
-    kappa, s, t = (float(v) for v in counterexample())
-    assert kappa > 0, "kappa-log-concavity needs kappa > 0"
-    assert 0.0 <= s < t <= 1.0, "need 0 <= s < t <= 1"
-    # For a scalar Gaussian d/dx b*_t = f(kappa, t) exactly, so ||A_t||_op = |f(kappa, t)|.
-    lhs = scipy.integrate.quad(lambda u: abs(lb.contraction_rate(kappa, u)), s, t, limit=200)[0]
-    rhs = float(np.log(lb.time_weight(kappa, s, t)))
-    assert lhs > rhs + 1e-9, (
-        f"at kappa={kappa:g}, s={s:g}, t={t:g}: LHS = {lhs:.6g} <= RHS = {rhs:.6g}, so the lemma "
-        "holds there. Look where f(kappa, u) < 0, i.e. u < kappa/(1 + kappa)."
-    )
+def _violation_quad(kappa: float, s: float, t: float) -> float:
+    lhs = scipy.integrate.quad(
+        lambda u: abs(lb.contraction_rate(kappa, u)), s, t, limit=200, points=[kappa / (1 + kappa)]
+    )[0]
+    return lhs - float(np.log(lb.time_weight(kappa, s, t)))
+
+
+def check_lemma_violation(violation: Callable[[float, float, float], float]) -> None:
+    """``violation(kappa, s, t)``: the closed form of int_s^t |f(kappa, u)| du -
+    log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2)), by how much the printed lemma fails for the scalar
+    Gaussian N(mu, 1/kappa) (0 where it holds). Checked against numerical quadrature."""
+    rng = np.random.default_rng(3)
+    cases = [(1.0, 0.0, 1.0), (1.0, 0.6, 1.0), (4.0, 0.1, 0.3), (0.25, 0.0, 0.1)]
+    for _ in range(40):
+        kappa = float(np.exp(rng.uniform(np.log(0.05), np.log(50))))
+        s, t = sorted(rng.uniform(0, 1, 2))
+        cases.append((kappa, float(s), float(t)))
+    for kappa, s, t in cases:
+        want = _violation_quad(kappa, s, t)
+        got = float(violation(kappa, s, t))
+        assert np.isclose(got, want, rtol=1e-6, atol=1e-8), (
+            f"kappa={kappa:.3g}, s={s:.3g}, t={t:.3g} (f changes sign at u0 = "
+            f"{kappa / (1 + kappa):.3g}): quadrature gives {want:.6g}, you {got:.6g}. Split "
+            "[s, t] where f < 0 and where f > 0; f is the derivative of log sqrt(D(u)), "
+            "D(u) = kappa (1-u)^2 + u^2. Three cases: t <= u0, s < u0 < t, s >= u0."
+        )

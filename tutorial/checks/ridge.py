@@ -35,31 +35,51 @@ def check_solve_ridge(
             )
 
 
-def check_composed_factor(composed_factor: Callable[..., np.ndarray]) -> None:
-    """``composed_factor(s, eta, c1, c2, lam1, lam2)``: Phi_ii / s_i of the paper's surrogate."""
+def check_composed_factor_ridge_c(composed_factor: Callable[..., np.ndarray]) -> None:
+    """``composed_factor(s, eta, c1, c2, lam1, lam2)``: Phi_ii / s_i of the two-pass surrogate
+    when *both* passes are fitted with the ridge penalty on C (first pass lam1, second lam2),
+    isotropic case. Checked against a direct solve of the population normal equations."""
     rng = np.random.default_rng(1)
     for _ in range(30):
-        s = rng.uniform(0.05, 5.0, 6)
+        s = rng.uniform(0.05, 5.0, 4)
         eta, c1, c2 = rng.uniform(0.05, 1.0, 3)
         lam1, lam2 = rng.uniform(0.0, 2.0, 2)
+        p = rs.isotropic_problem(s, eta, c1, c2)
+        b1, _ = rs.ridge_population(p, lam1, "C")
+        b2, c2_map = rs.ridge_population(p, lam2, "C")
+        want = np.diag(b2 + c1 * c2_map @ b1) / s
         got = np.asarray(composed_factor(s, eta, c1, c2, lam1, lam2), float)
-        want = rs.isotropic_closed_forms(s, eta, c1, c2, lam1, lam2)["factor"]
-        assert np.allclose(got, want, rtol=1e-9), (
-            "Phi = B2 + c1 C2 B1 with (B1, C1) ridge on B (lambda1) and (B2, C2) ridge on C "
-            "(lambda2); the factor is Phi_ii / s_i. Check the c1 in front of C2 B1."
+        paper = rs.isotropic_closed_forms(s, eta, c1, c2, lam1, lam2)["factor"]
+        if np.allclose(got, paper, rtol=1e-6) and not np.allclose(got, want, rtol=1e-6):
+            raise AssertionError(
+                "that is the paper's surrogate (first pass with ridge on B); fit the first pass "
+                "with the penalty on C"
+            )
+        assert np.shape(got) == np.shape(s), "return one factor per s_i"
+        assert np.allclose(got, want, rtol=1e-8), (
+            "not Phi_ii / s_i. With ridge on C, C = c1 eta^2 / (c1^2 eta^2 + c2^2 + lam) and "
+            "B = (1 - c1 C) s in each direction; compose Phi = B2 + c1 C2 B1."
         )
 
 
-def check_second_pass_jacobian(second_pass_jacobian: Callable[..., np.ndarray]) -> None:
-    """``second_pass_jacobian(sigma_eta, sigma_z, c1, c2, lam2)``: c1 C2, the response of the
-    second pass to an error in its action input (any covariances)."""
-    rng = np.random.default_rng(2)
-    for d in (1, 2, 3, 5):
-        p = rs.random_problem(rng, d)
-        lam2 = float(rng.uniform(0.0, 1.0))
-        got = np.asarray(second_pass_jacobian(p.sigma_eta, p.sigma_z, p.c1, p.c2, lam2), float)
-        want = rs.second_pass_input_jacobian(p, lam2)
-        assert np.allclose(got, want, atol=1e-10), (
-            f"d={d}: wrong c1 C2. C2 minimises the ridge-on-C objective; its closed form does not "
-            "involve Theta* or Sigma_o. Did you include the factor c1?"
+def check_t_star_for_keep(t_star_for_keep: Callable[[float, float], float]) -> None:
+    """``t_star_for_keep(v, keep)``: the t* in (0, 1) at which MIP's linear second pass
+    (c1 = t*, c2 = 1 - t*, Sigma_z = I, lam2 = 0) keeps the fraction ``keep`` of a first-pass
+    error along a direction in which a | o has variance ``v``. Checked with the library's
+    second-pass Jacobian c1 C2."""
+    for v, keep in ((1.0, 0.5), (1e-4, 0.1), (0.01, 0.9), (4.0, 0.99), (1e-3, 0.5)):
+        t_star = float(t_star_for_keep(v, keep))
+        assert 0 < t_star < 1, f"t* must lie in (0, 1), got {t_star}"
+        p = rs.RidgeProblem(
+            theta=np.eye(1),
+            sigma_o=np.eye(1),
+            sigma_eta=np.array([[v]]),
+            sigma_z=np.eye(1),
+            c1=t_star,
+            c2=1 - t_star,
+        )
+        kept = float(rs.second_pass_input_jacobian(p, 0.0)[0, 0])
+        assert np.isclose(kept, keep, rtol=1e-6), (
+            f"v={v:g}, keep={keep:g}: at t* = {t_star:.6g} the second pass keeps {kept:.6g} of "
+            "the error. Solve t*^2 v / (t*^2 v + (1 - t*)^2) = keep for t*."
         )

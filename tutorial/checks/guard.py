@@ -1,0 +1,95 @@
+"""Make sure a lab answer is the student's own code, not a call into the library.
+
+The labs ask for an objective's loss or sampler written from scratch. A check that only compared
+outputs with ``toyexp.objectives`` would accept ``objectives.get("mip").loss`` itself, so every
+lab check calls the answer through ``call_own``, which
+
+* rejects a function whose globals or closure reach into ``toyexp.objectives`` (the package, one
+  of its modules or one of their functions), and
+* runs the function with every objective's ``loss``, ``sample`` and ``integrate`` replaced by a
+  stub that raises, so that a delegation the first test missed still fails.
+
+The reference values a check compares with must be computed *outside* ``call_own``.
+"""
+
+import types
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+from typing import Any
+from unittest import mock
+
+MASKED = ("loss", "sample", "integrate")
+LIBRARY = "toyexp.objectives"
+
+
+class Delegated(RuntimeError):
+    """Raised by a masked library function called from a student's answer."""
+
+
+def _from_library(obj: Any) -> bool:
+    if isinstance(obj, types.ModuleType):
+        return obj.__name__ == LIBRARY or obj.__name__.startswith(LIBRARY + ".")
+    module = getattr(obj, "__module__", None) or ""
+    return callable(obj) and (module == LIBRARY or module.startswith(LIBRARY + "."))
+
+
+def _names(code: types.CodeType) -> set[str]:
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _names(const)
+    return names
+
+
+def library_references(fn: Callable) -> list[str]:
+    """The names through which ``fn`` (globals used by its code, or its closure) reaches
+    ``toyexp.objectives``."""
+    code = getattr(fn, "__code__", None)
+    if code is None:
+        return []
+    found = [
+        name
+        for name in sorted(_names(code))
+        if name in getattr(fn, "__globals__", {}) and _from_library(fn.__globals__[name])
+    ]
+    for name, cell in zip(code.co_freevars, fn.__closure__ or (), strict=False):
+        try:
+            if _from_library(cell.cell_contents):
+                found.append(name)
+        except ValueError:  # an empty cell
+            continue
+    return found
+
+
+@contextmanager
+def library_masked() -> Iterator[None]:
+    """Within the block, every objective's ``loss``, ``sample`` and ``integrate`` raise."""
+    from toyexp import objectives
+
+    def blocked(*_args, **_kwargs):
+        raise Delegated("a library objective was called")
+
+    with ExitStack() as stack:
+        for module in objectives.OBJECTIVES.values():
+            for attr in MASKED:
+                if hasattr(module, attr):
+                    stack.enter_context(mock.patch.object(module, attr, blocked))
+        yield
+
+
+def call_own(fn: Callable, *args: Any, what: str = "this") -> Any:
+    """``fn(*args)`` with the library's objectives masked; ``AssertionError`` if ``fn`` uses
+    them."""
+    refs = library_references(fn)
+    assert not refs, (
+        f"{what} uses the library ({', '.join(refs)} comes from toyexp.objectives): the lab is to "
+        "write it from scratch with the network call net(obs, x, t) only"
+    )
+    try:
+        with library_masked():
+            return fn(*args)
+    except Delegated:
+        raise AssertionError(
+            f"{what} calls a library objective (toyexp.objectives ... loss/sample/integrate): "
+            "write it from scratch with the network call net(obs, x, t) only"
+        ) from None
