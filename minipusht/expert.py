@@ -60,9 +60,9 @@ class ExpertConfig:
     lead_floor: float = 6.0  # pixels: the push target stays at least this far ahead ...
     lead_err: float = 0.5  # ... or this fraction of sqrt(V) when the error is small
     min_cos2: float = 0.15  # never push with a worse alignment than this
-    max_push: float = 8.0  # pixels of block motion asked for per control step
+    max_push: float = 12.0  # pixels of block motion asked for per control step
     lead: float = 2.0  # target = contact + lead * push (the PD controller lags its target)
-    travel_step: float = 25.0  # carrot distance along the approach path
+    travel_step: float = 40.0  # carrot distance along the approach path
     waypoint_tol: float = 8.0
     edge_spacing: float = 4.0  # spacing of candidate contacts along the outline
     path_ratio: float = 1.3  # multimodal: paths up to this factor of the shortest are eligible
