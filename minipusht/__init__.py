@@ -1,6 +1,10 @@
 """minipusht: a pymunk Push-T environment, a scripted expert, demonstrations, closed-loop studies.
 
 Importing the package registers the gymnasium id ``minipusht/PushT-v0`` (300-step time limit).
+The policy API (imported on first use, so that the environment alone does not load torch):
+
+    policy = minipusht.load_policy("mip", seed=0)      # shipped or cached, never trained here
+    result = minipusht.evaluate(policy, episodes=100)   # result["score"], ["success"], ["steps"]
 """
 
 import gymnasium
@@ -14,4 +18,12 @@ if ENV_ID not in gymnasium.registry:
         id=ENV_ID, entry_point="minipusht.env:PushTEnv", max_episode_steps=MAX_EPISODE_STEPS
     )
 
-__all__ = ["ENV_ID", "PushTEnv"]
+__all__ = ["ENV_ID", "PushTEnv", "evaluate", "load_policy"]
+
+
+def __getattr__(name: str):
+    if name in ("evaluate", "load_policy"):
+        from minipusht import train_eval
+
+        return getattr(train_eval, name)
+    raise AttributeError(f"module 'minipusht' has no attribute {name!r}")

@@ -52,7 +52,8 @@ def _train_config(args: argparse.Namespace):
     from minipusht.policy import TrainConfig
     from toyexp import objectives
 
-    variants = getattr(objectives.get(args.objective), "VARIANTS", None)
+    objective = args.objective or TrainConfig.objective
+    variants = getattr(objectives.get(objective), "VARIANTS", None)
     if args.variant is not None and args.variant not in (variants or ()):
         with_variants = [
             f"{name} ({', '.join(objectives.get(name).VARIANTS)})"
@@ -60,21 +61,67 @@ def _train_config(args: argparse.Namespace):
             if hasattr(objectives.get(name), "VARIANTS")
         ]
         listing = "; ".join(with_variants)
-        raise ValueError(f"{args.objective} has no variant {args.variant!r}; variants: {listing}")
-    defaults = TrainConfig()
-    return TrainConfig(
-        objective=args.objective,
-        variant=args.variant,
-        loss=args.loss,
-        steps=args.steps or defaults.steps,
-        hidden=args.hidden or defaults.hidden,
-        depth=args.depth or defaults.depth,
-        lr=args.lr or defaults.lr,
-        batch_size=args.batch_size or defaults.batch_size,
-        action_frame=args.action_frame or defaults.action_frame,
-        ema=args.ema,
-        lr_schedule=args.lr_schedule,
-    )
+        raise ValueError(f"{objective} has no variant {args.variant!r}; variants: {listing}")
+    given = {f: getattr(args, f) for f in TrainConfig.__dataclass_fields__}
+    return TrainConfig(**{f: v for f, v in given.items() if v is not None})
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    """One ``--field`` per ``TrainConfig`` field (default: the field's default), so that every
+    config ``load_policy`` can name can be trained from the command line."""
+    from dataclasses import fields
+
+    from minipusht.policy import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
+    from toyexp.objectives import OBJECTIVES
+    from toyexp.objectives.flow import TIME_SAMPLINGS
+    from toyexp.train import LR_SCHEDULES
+
+    choices = {
+        "objective": list(OBJECTIVES),
+        "loss": ["l2", "l1"],
+        "obs": list(OBS_FEATURES),
+        "cond": ["film", "concat"],
+        "action_frame": list(ACTION_FRAMES),
+        "labels": ["actions", "intended"],
+        "lr_schedule": list(LR_SCHEDULES),
+        "arch": list(ARCHS),
+        "time_sampling": list(TIME_SAMPLINGS),
+    }
+    helps = {
+        "variant": "objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
+        "printed|end_to_end)",
+        "ema": "weight EMA decay (e.g. 0.999)",
+        "obs": "observation features",
+        "n_obs": "observations in the history",
+        "horizon": "actions per predicted chunk",
+        "hidden": "MLP width or U-Net base channels",
+        "depth": "MLP residual blocks or U-Net levels",
+        "cond": "MLP conditioning",
+        "steps": "gradient steps",
+        "labels": "training targets (intended: the noisy expert's noise-free actions)",
+        "time_sampling": "flow's law of t in training",
+        "ema_warmup": "ramp the EMA decay up as (1 + n) / (10 + n)",
+        "warmup": "fraction of the steps spent warming the learning rate up",
+        "lr_final": "decayed learning rate at the end, as a fraction of --lr",
+    }
+    for f in fields(TrainConfig):
+        default = f.default
+        if isinstance(default, bool):
+            kind = lambda v: v.lower() in ("1", "true", "yes")  # noqa: E731
+        elif isinstance(default, int):
+            kind = int
+        elif isinstance(default, float) or f.name in ("ema", "grad_clip"):
+            kind = float
+        else:
+            kind = str
+        p.add_argument(
+            f"--{f.name.replace('_', '-')}",
+            dest=f.name,
+            type=kind,
+            choices=choices.get(f.name),
+            default=None,
+            help=f"{helps.get(f.name, f.name.replace('_', ' '))} (default: {default})",
+        )
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -168,6 +215,20 @@ def _study(args: argparse.Namespace) -> None:
     print(f"{args.command}: {time.perf_counter() - start:.0f} s")
 
 
+def _recipe(args: argparse.Namespace) -> None:
+    from minipusht import recipe, report
+
+    if args.table:
+        path = Path(args.out or report.OUTPUTS_DIR / "recipe") / "recipe_runs.csv"
+        if not path.exists():
+            raise FileNotFoundError(f"no recipe results at {path}")
+        print(recipe.table(report.read_csv(path)))
+        return
+    start = time.perf_counter()
+    recipe.run(args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out)
+    print(f"recipe: {time.perf_counter() - start:.0f} s")
+
+
 def _zoo(args: argparse.Namespace) -> None:
     from minipusht import zoo
 
@@ -219,9 +280,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_expert)
 
-    from minipusht.policy import ACTION_FRAMES
     from minipusht.train_eval import DEFAULT_DATA
-    from toyexp.objectives import OBJECTIVES
 
     p = sub.add_parser(
         "train",
@@ -229,26 +288,9 @@ def main(argv: list[str] | None = None) -> None:
         description="Train one objective on a demonstration dataset. Checkpoints are cached by "
         "(config, dataset checksum, seed): an identical request loads instead of retraining.",
     )
-    p.add_argument("--objective", choices=list(OBJECTIVES), default="mip")
-    p.add_argument(
-        "--variant",
-        default=None,
-        help="objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
-        "printed|end_to_end)",
-    )
-    p.add_argument("--loss", choices=("l2", "l1"), default="l2")
+    _add_config_options(p)
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="gradient steps (default: TrainConfig)")
-    p.add_argument("--hidden", type=int, default=None)
-    p.add_argument("--depth", type=int, default=None)
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--action-frame", choices=ACTION_FRAMES, default=None)
-    p.add_argument("--ema", type=float, default=None, help="weight EMA decay (e.g. 0.999)")
-    p.add_argument(
-        "--lr-schedule", choices=("constant", "cosine"), default="constant", help="Adam's rate"
-    )
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
     _add_run_options(p)
     p.set_defaults(func=_train)
@@ -293,6 +335,26 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
     _add_run_options(p)
     p.set_defaults(func=_p1)
+
+    from minipusht import recipe
+
+    p = sub.add_parser(
+        "recipe",
+        help="the training-recipe search: score against training time, one knob at a time",
+        description="Train every (knob, setting, objective) of the recipe search that is not "
+        "yet in OUT/recipe_runs.csv, with a learning curve of closed-loop score; write "
+        "recipe_runs.csv, recipe.csv and recipe.png to --out (default outputs/minipusht/recipe; "
+        "the committed search is minipusht/results).",
+    )
+    p.add_argument("--knobs", nargs="+", choices=list(recipe.KNOBS), default=None)
+    p.add_argument("--objectives", nargs="+", choices=recipe.OBJECTIVES, default=recipe.OBJECTIVES)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--jobs", type=int, default=2, help="runs trained at once (processes)")
+    p.add_argument("--out", default=None, help="results folder")
+    p.add_argument(
+        "--table", action="store_true", help="only print OUT's results as a markdown table"
+    )
+    p.set_defaults(func=_recipe)
 
     from minipusht.zoo import STUDIES as NEEDS
 

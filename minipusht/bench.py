@@ -2,10 +2,17 @@
 
 - env steps/s: pure physics (the 10 PD substeps alone), a full ``step`` (physics, coverage,
   observation, info) on the raw env and through ``gymnasium.make``'s wrappers, and a
-  gymnasium vector env (sync, and async with one process per core);
+  gymnasium vector env (sync, and async with one process per core); beside them the reference
+  gym-pusht on the same action stream in the same run, when it is importable (it needs
+  pymunk < 7, so in a side environment: ``pip install gym-pusht tqdm`` there, then
+  ``python -m minipusht.bench --no-policy`` with this repository on the path);
 - the expert: seconds per episode, and the time to collect 200 demonstrations;
 - a policy: training time (``train_eval.train`` at its default config) and 100 batched
-  evaluation episodes (skipped with ``--no-policy``).
+  evaluation episodes (skipped with ``--no-policy``);
+- training throughput against the machine's limit: the single-thread float32 matmul peak
+  (best of a few 1024 x 1024 products) and, for the default network and the recipe search's
+  256 x 4 one, optimiser steps/s, the FLOP per step counted by ``torch.utils.flop_counter``
+  (``recipe.flop_per_step``), the achieved GFLOP/s and its fraction of that peak, all in one run.
 """
 
 from __future__ import annotations
@@ -60,6 +67,17 @@ def env_rates(n: int = 5000, seed: int = 0) -> dict[str, float]:
     env.reset(seed=seed)
     out["step_raw"] = _rate(full, n)
     out["step_gym_make"] = _rate(through_make, n)
+    reference = reference_env()
+    if reference is not None:
+        reference.reset(seed=seed)
+
+        def gym_pusht(k):
+            for a in actions[:k]:
+                _, _, terminated, truncated, _ = reference.step(a)
+                if terminated or truncated:
+                    reference.reset()
+
+        out["gym_pusht_step_gym_make"] = _rate(gym_pusht, n)
     for mode, num in (("sync", 8), ("async", os.cpu_count() or 2)):
         envs = gym.make_vec(ENV_ID, num_envs=num, vectorization_mode=mode)
         envs.reset(seed=seed)
@@ -72,6 +90,15 @@ def env_rates(n: int = 5000, seed: int = 0) -> dict[str, float]:
         out[f"vector_{mode}_x{num}"] = _rate(vec, len(batch)) * num
         envs.close()
     return out
+
+
+def reference_env():
+    """gym-pusht's Push-T (state observations, no rendering) or None when not importable."""
+    try:
+        import gym_pusht  # noqa: F401
+    except ImportError:
+        return None
+    return gym.make("gym_pusht/PushT-v0", obs_type="state", render_mode="rgb_array")
 
 
 def expert_rates(episodes: int = 20, seed: int = 0) -> dict[str, float]:
@@ -87,6 +114,56 @@ def expert_rates(episodes: int = 20, seed: int = 0) -> dict[str, float]:
     return out
 
 
+def matmul_peak_gflops(size: int = 1024, repeats: int = 5) -> float:
+    """Single-thread float32 matmul rate (best of ``repeats`` products of two size^2 matrices)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    a, b = torch.randn(size, size, generator=gen), torch.randn(size, size, generator=gen)
+    a @ b  # warm-up
+    best = min(_timed(lambda: a @ b) for _ in range(repeats))
+    return 2 * size**3 / best / 1e9
+
+
+def _timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def training_roofline(steps: int = 200) -> list[dict]:
+    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP at the default and at
+    the 256 x 4 network (random data of the Push-T shapes; one thread)."""
+    from dataclasses import replace
+
+    import torch
+
+    from minipusht.policy import FEATURE_DIMS, ChunkPolicy, TrainConfig
+    from minipusht.recipe import flop_per_step
+    from toyexp.train import fit
+
+    out = []
+    for objective in ("regression", "mip"):
+        for changes in ({}, {"hidden": 256, "depth": 4}):
+            config = replace(TrainConfig(objective=objective), **changes)
+            gen = torch.Generator().manual_seed(0)
+            obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+            act = torch.randn(20_000, config.horizon, 2, generator=gen)
+            torch.manual_seed(0)
+            net = ChunkPolicy.build_net(config)
+            kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+            fit(objective, net, obs, act, steps=20, **kw)  # warm-up
+            seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+            flop = flop_per_step(config)
+            out.append({
+                "network": f"{objective} {config.hidden}x{config.depth}",
+                "steps_per_s": steps / seconds,
+                "gflop_per_step": flop / 1e9,
+                "gflops": flop * steps / seconds / 1e9,
+            })  # fmt: skip
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (noisier figures)")
@@ -97,7 +174,12 @@ def main() -> None:
     physics = rates["physics_only"]
     print(f"env steps/s over {n} steps (1 process unless noted):")
     for key, value in rates.items():
-        print(f"  {key:22s} {value:9.0f} steps/s   ({value / physics:4.0%} of physics-only)")
+        print(f"  {key:24s} {value:9.0f} steps/s   ({value / physics:4.0%} of physics-only)")
+    if "gym_pusht_step_gym_make" in rates:
+        ratio = rates["step_gym_make"] / rates["gym_pusht_step_gym_make"]
+        print(f"  minipusht / gym-pusht through gym.make: {ratio:.2f}x")
+    else:
+        print("  gym-pusht is not importable here (it needs pymunk < 7): no reference figure")
     for key, value in expert_rates(5 if args.quick else 20).items():
         print(f"  {key:34s} {value:7.2f}")
     if not args.no_policy:
@@ -111,6 +193,14 @@ def main() -> None:
 
         for key, value in bench_policy(quick=args.quick).items():
             print(f"  {key:34s} {value:7.1f}")
+        peak = matmul_peak_gflops()
+        print(f"training throughput (one thread; float32 matmul peak {peak:.0f} GFLOP/s):")
+        for row in training_roofline(50 if args.quick else 200):
+            print(
+                f"  {row['network']:18s} {row['steps_per_s']:6.1f} steps/s  "
+                f"{row['gflop_per_step']:5.2f} GFLOP/step  {row['gflops']:5.1f} GFLOP/s  "
+                f"({row['gflops'] / peak:4.0%} of peak)"
+            )
 
 
 if __name__ == "__main__":

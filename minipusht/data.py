@@ -102,7 +102,9 @@ def save(ds: Dataset, path: str | Path) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, sha256=np.array(digest), **arrays)
-    path.write_bytes(buffer.getvalue())
+    partial = path.with_name(path.name + ".tmp")  # written whole, then renamed
+    partial.write_bytes(buffer.getvalue())
+    partial.replace(path)
     ds.sha256 = digest
     return digest
 

@@ -22,13 +22,14 @@ import torch
 
 from minipusht.env import GOAL_POSE, T_CORNERS
 from toyexp import objectives
-from toyexp.nets import ConditionalMLP
+from toyexp.nets import ConditionalMLP, TemporalUNet
 
 OBS_FEATURES = ("keypoints", "state", "block")
 FEATURE_DIMS = {"keypoints": 18, "state": 5, "block": 6}
 # "absolute": actions are PD targets in pixels; "relative": targets minus the agent's current
 # position; "block": targets in the block's frame at the time of the prediction.
 ACTION_FRAMES = ("absolute", "relative", "block")
+ARCHS = ("mlp", "unet")  # toyexp.nets.ConditionalMLP, toyexp.nets.TemporalUNet
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class TrainConfig:
 
     ``variant`` is passed to objectives that have one (``residual_regression``: "main" or
     "appendix"; ``mip_nosup``: "printed" or "end_to_end"); ``loss`` is the norm ("l2"/"l1").
+    ``arch`` picks the network (``hidden`` is the MLP's width or the U-Net's base channels,
+    ``depth`` its blocks or levels); the optimisation fields are ``toyexp.train.fit``'s;
+    ``time_sampling`` is flow's law of t in training (ignored by the other objectives).
     """
 
     objective: str = "mip"
@@ -54,10 +58,41 @@ class TrainConfig:
     ema: float | None = None
     action_frame: str = "absolute"
     labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
-    lr_schedule: str = "constant"  # or "cosine" (toyexp.train.fit)
+    lr_schedule: str = "constant"  # or "cosine", "linear" (toyexp.train.fit)
+    arch: str = "mlp"
+    warmup: float = 0.0
+    lr_final: float = 0.0
+    ema_warmup: bool = False
+    weight_decay: float = 0.0
+    grad_clip: float | None = None
+    time_sampling: str = "uniform"
 
     def objective_kwargs(self) -> dict:
-        return {} if self.variant is None else {"variant": self.variant}
+        """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
+        out = {} if self.variant is None else {"variant": self.variant}
+        return out
+
+    def loss_kwargs(self) -> dict:
+        """``objective_kwargs`` plus the training-only ones (flow's ``time_sampling``)."""
+        out = self.objective_kwargs()
+        if self.objective == "flow" and self.time_sampling != "uniform":
+            out["time_sampling"] = self.time_sampling
+        return out
+
+    def fit_kwargs(self) -> dict:
+        """The optimisation options of ``toyexp.train.fit``."""
+        return {
+            "steps": self.steps,
+            "batch_size": self.batch_size,
+            "lr": self.lr,
+            "ema": self.ema,
+            "ema_warmup": self.ema_warmup,
+            "weight_decay": self.weight_decay,
+            "lr_schedule": self.lr_schedule,
+            "warmup": self.warmup,
+            "lr_final": self.lr_final,
+            "grad_clip": self.grad_clip,
+        }
 
     @classmethod
     def from_dict(cls, values: dict) -> TrainConfig:
@@ -202,13 +237,14 @@ class ChunkPolicy:
         self.objective = objectives.get(config.objective)
 
     @staticmethod
-    def build_net(config: TrainConfig) -> ConditionalMLP:
+    def build_net(config: TrainConfig) -> ConditionalMLP | TemporalUNet:
+        obs_dim, act_shape = config.n_obs * FEATURE_DIMS[config.obs], (config.horizon, 2)
+        if config.arch == "unet":
+            return TemporalUNet(obs_dim, act_shape, hidden=config.hidden, depth=config.depth)
+        if config.arch != "mlp":
+            raise ValueError(f"unknown arch {config.arch!r}; valid: {', '.join(ARCHS)}")
         return ConditionalMLP(
-            config.n_obs * FEATURE_DIMS[config.obs],
-            (config.horizon, 2),
-            hidden=config.hidden,
-            depth=config.depth,
-            cond=config.cond,
+            obs_dim, act_shape, hidden=config.hidden, depth=config.depth, cond=config.cond
         )
 
     def encode_obs(self, obs_features: np.ndarray) -> torch.Tensor:

@@ -8,16 +8,21 @@ from pathlib import Path
 import numpy as np
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
+# Where a command writes unless told ``--out`` (gitignored): committed results change only
+# when a results folder is named explicitly.
+OUTPUTS_DIR = Path(__file__).resolve().parent.parent / "outputs" / "minipusht"
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
     """Rows of equal keys to ``path`` (header from the union of keys, in first-seen order)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(dict.fromkeys(k for row in rows for k in row))
-    with open(path, "w", newline="") as f:
+    partial = path.with_name(path.name + ".tmp")  # written whole, then renamed
+    with open(partial, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         writer.writerows(rows)
+    partial.replace(path)
 
 
 def read_csv(path: Path) -> list[dict]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 
@@ -34,7 +35,16 @@ CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
 DEFAULT_DATA = "deterministic_s0_n1000"
 # TrainConfig fields added after checkpoints were first shipped: left out of the cache key at
 # their default value, so that adding a field does not orphan every existing checkpoint.
-KEY_ADDED_FIELDS = {"lr_schedule": "constant"}
+KEY_ADDED_FIELDS = {
+    "lr_schedule": "constant",
+    "arch": "mlp",
+    "warmup": 0.0,
+    "lr_final": 0.0,
+    "ema_warmup": False,
+    "weight_decay": 0.0,
+    "grad_clip": None,
+    "time_sampling": "uniform",
+}
 
 
 def net_layout(config: TrainConfig) -> list[list]:
@@ -85,6 +95,31 @@ def load_checkpoint(path: str | Path) -> tuple[ChunkPolicy, dict]:
     return ChunkPolicy.from_state(state), meta
 
 
+def load_policy(
+    objective: str, seed: int = 0, *, dataset: str = DEFAULT_DATA, **config_overrides
+) -> ChunkPolicy:
+    """The shipped (or cached) policy of ``TrainConfig(objective=..., **config_overrides)``
+    trained on ``dataset`` from ``seed``, without training.
+
+    Raises ``FileNotFoundError`` naming the command that trains it when there is none, and
+    ``TypeError`` for an override that is not a ``TrainConfig`` field.
+    """
+    names = list(TrainConfig.__dataclass_fields__)
+    unknown = sorted(set(config_overrides) - set(names))
+    if unknown:
+        raise TypeError(f"unknown TrainConfig field {unknown[0]!r}; valid: {', '.join(names)}")
+    config = TrainConfig(objective=objective, **config_overrides)
+    path = find_checkpoint(config, data.load(dataset).sha256, seed)
+    if path is None:
+        flags = "".join(f" --{k.replace('_', '-')} {v}" for k, v in config_overrides.items())
+        raise FileNotFoundError(
+            f"no trained {objective} policy for seed {seed} on {dataset} with "
+            f"{config_overrides or 'the default config'}; train it with: python -m minipusht "
+            f"train --objective {objective} --seed {seed} --data {dataset}{flags}"
+        )
+    return load_checkpoint(path)[0]
+
+
 def train(
     config: TrainConfig,
     dataset: str = DEFAULT_DATA,
@@ -92,13 +127,21 @@ def train(
     *,
     progress: bool = True,
     retrain: bool = False,
+    curve: Callable[[ChunkPolicy, dict], dict] | None = None,
+    curve_points: int = 0,
 ) -> tuple[ChunkPolicy, dict]:
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
 
     Loads the matching checkpoint when there is one (unless ``retrain``); otherwise trains with
     ``toyexp.train.fit`` (``torch.manual_seed(seed)`` for the initialisation, ``seed`` for the
     batches and noise), writes the checkpoint to ``.cache/minipusht/`` and reloads it.
-    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``.
+    With ``curve``, training pauses at ``curve_points`` evenly spaced steps (the last one
+    included) and ``curve(policy, point)`` measures the weights so far (EMA ones under EMA, as
+    float16 like a checkpoint); ``point`` holds ``step`` and ``train_seconds`` (training time to
+    that point, measurements excluded). The point with the dict it returns is stored in the
+    checkpoint as ``curve``.
+    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
+    (and ``curve`` when measured).
     """
     ds = data.load(dataset)
     existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
@@ -112,28 +155,37 @@ def train(
     act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
     torch.manual_seed(seed)
     net = ChunkPolicy.build_net(config)
+    points, paused = [], 0.0
     start = time.perf_counter()
+
+    def measure(step: int, model: torch.nn.Module) -> None:
+        nonlocal paused
+        pause = time.perf_counter()
+        snapshot = ChunkPolicy.from_state(ChunkPolicy(config, model, obs_norm, act_norm).state())
+        row = {"step": step, "train_seconds": round(pause - start - paused, 1)}
+        points.append(row | curve(snapshot, row))
+        paused += time.perf_counter() - pause
+
     history = fit(
         config.objective,
         net,
         obs_t,
         act_t,
-        steps=config.steps,
-        batch_size=config.batch_size,
-        lr=config.lr,
         seed=seed,
-        ema=config.ema,
-        lr_schedule=config.lr_schedule,
         progress=progress,
         norm=config.loss,
-        **config.objective_kwargs(),
+        callback=measure if curve is not None else None,
+        callback_every=max(config.steps // curve_points, 1) if curve_points else 0,
+        **config.fit_kwargs(),
+        **config.loss_kwargs(),
     )
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - start - paused
     policy = ChunkPolicy(config, net, obs_norm, act_norm)
     key = cache_key(config, ds.sha256, seed)
     path = CACHE_DIR / checkpoint_name(config, key)
     path.parent.mkdir(parents=True, exist_ok=True)
     every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
+    partial = path.with_suffix(".tmp")  # written whole, then renamed: never half a checkpoint
     torch.save(
         policy.state(
             seed=seed,
@@ -145,9 +197,11 @@ def train(
                 float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
             ],
             n_samples=len(obs),
+            **({"curve": points} if curve is not None else {}),
         ),
-        path,
+        partial,
     )
+    partial.replace(path)
     policy, meta = load_checkpoint(path)
     meta["path"] = str(path)
     return policy, meta

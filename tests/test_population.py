@@ -9,9 +9,18 @@ outcomes the claims distinguish rather than bound the fit tightly:
   measured errors at this budget are 0.02-0.12.
 - "reproduces the mixture": the fraction of samples near +1 within 0.1 of p(o) at every grid
   point (1000 samples give a binomial sd <= 0.016; a mean-seeking sampler is off by 0.71).
+  A deterministic policy is off by at least 0.5: at o = 0, p = 1/2 and it puts all or nothing
+  on +1.
+
+The few-step shortcut policies (CTM, LMD, MeanFlow, 2 jumps) train on the bimodal toy only, at
+``population.SHORTCUT_CONFIG`` (lr 1e-3, 2000 steps, 4096 pairs); that test is marked slow
+(about a minute: CTM and LMD first train their teacher flow). Their tolerance on the mode
+weights is 0.15 rather than flow's 0.1: two jumps of a map learned at this budget, still far
+from a deterministic policy's 0.5.
 """
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -92,3 +101,20 @@ def test_tsd_is_noisy_but_not_a_distribution_fit(rows):
     assert row["sample_std"] > 0.1, row
     assert row["frac_plus_at_0.6"] > 0.85, row
     assert not math.isnan(row["z_std"])
+
+
+SHORTCUT_CONFIG = replace(population.SHORTCUT_CONFIG, n_samples=1000)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("label", ["ctm", "lmd", "meanflow"])
+def test_shortcut_policies_are_distributional(rows, label):
+    """S1: the shortcut policies fit the distribution (component 1), MIP does not. Their 2-jump
+    samples from z ~ N(0, I) land on the modes with o-dependent weights near p(o) (measured
+    max error 0.084 CTM, 0.089 LMD, 0.070 MeanFlow; in population.csv flow with 9 steps 0.028,
+    TSD's wrong weights 0.31); MIP's deterministic output puts all its mass on one mode (error
+    0.5 at o = 0)."""
+    row = population.measure(label, SHORTCUT_CONFIG, seed=0, unimodal=False)
+    assert row["frac_between"] < 0.1 and row["sample_std"] > 0.5, row
+    assert row["frac_plus_err"] < 0.15, row
+    assert rows("mip")["sample_std"] == 0.0 and rows("mip")["frac_plus_err"] >= 0.5

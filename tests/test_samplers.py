@@ -245,3 +245,41 @@ def test_perturb_replaces_the_first_pass(name, variant, noise, nfe):
         **options,
     )
     assert (got - plain).abs().max() > 0.1
+
+
+# ---------------------------------------------------------------- flow-map (shortcut) samplers
+def jump(net, obs, x, s, t, slot):
+    """X_{s,t}(x) = x + (t - s) net([o, t - s], x, slot time): the gap packed into obs."""
+    n = obs.shape[0]
+    packed = torch.cat([obs, torch.full((n, 1), t - s)], dim=1)
+    return x + (t - s) * pi(net, packed, x, s if slot == "s" else t)
+
+
+SLOTS = {"ctm": "s", "lmd": "s", "meanflow": "t"}  # the time each network's slot holds
+
+
+@pytest.mark.parametrize("act_shape", SHAPES)
+@pytest.mark.parametrize("noise", ["gaussian", "zero"])
+@pytest.mark.parametrize("nfe", [None, 1, 2, 3])
+@pytest.mark.parametrize("name", list(SLOTS))
+def test_shortcut_samplers_jump_along_the_grid(name, nfe, noise, act_shape):
+    """One jump X_{0,1}(z); two jumps X_{1/2,1}(X_{0,1/2}(z)) (the default); n jumps on k / n."""
+    module = objectives.get(name)
+    assert module.NOISE_MODES == ("gaussian", "zero") and module.DEFAULT_NOISE == "gaussian"
+    _, obs, shape = setup(act_shape)
+    net = ProbeNet(act_shape, obs_dim=3)  # the observation plus the packed gap t - s
+    gen, replay = torch.Generator().manual_seed(SEED), torch.Generator().manual_seed(SEED)
+    got = module.sample(net, obs, act_shape, nfe=nfe, noise=noise, generator=gen)
+    assert net.calls == (nfe or 2)  # one network call per jump
+    z = torch.randn(shape, generator=replay) if noise == "gaussian" else torch.zeros(shape)
+    slot = SLOTS[name]
+    if nfe == 1:
+        want = jump(net, obs, z, 0.0, 1.0, slot)
+    elif nfe in (None, 2):
+        want = jump(net, obs, jump(net, obs, z, 0.0, 0.5, slot), 0.5, 1.0, slot)
+    else:
+        want = z
+        for k in range(nfe):
+            want = jump(net, obs, want, k / nfe, (k + 1) / nfe, slot)
+    assert_close(got, want)
+    assert_same_next_draw(gen, replay)

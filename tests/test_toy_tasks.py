@@ -4,6 +4,7 @@ Metric tests build predictions whose score is known in closed form (the truth, i
 vectors orthogonal to the relevant subspace) so each metric is checked against its definition.
 """
 
+import csv
 import math
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import torch
 
 from toyexp import objectives, tasks
 from toyexp.__main__ import main
-from toyexp.runner import make_jobs, parse_spec, summarize
+from toyexp.runner import SHORTCUT_OBJECTIVES, make_jobs, parse_spec, summarize
 from toyexp.tasks import lie, projection, reconstruction, sin_inverse
 from toyexp.tasks._common import l1_l2, residual_ratio, trig_sum
 
@@ -172,6 +173,29 @@ def test_spec_parsing_and_network_sharing():
         full=False,
     )
     assert len(jobs) == 4 and {len(job.specs) for job in jobs} == {1, 2}
+    # The shortcut objectives are specs like any other (loaded by name), any number of jumps.
+    assert parse_spec("ctm@1:zero").noise == "zero" and parse_spec("meanflow@5").nfe == 5
+    with pytest.raises(ValueError, match="invalid noise"):
+        parse_spec("lmd:uniform")
+
+
+def test_cli_shortcuts_counts_the_teacher_in_the_training_time(tmp_path, capsys):
+    """S1: a distilled policy's training time is its teacher flow's plus its own; the teacher is
+    the flow row's network (trained once, the same seconds)."""
+    argv = "--shortcuts --task reconstruction --seeds 0 --steps 3 --workers 1 --no-progress"
+    main([*argv.split(), "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "training time in s, end to end" in out
+    with (tmp_path / "shortcuts.csv").open() as f:
+        rows = {row["objective"]: row for row in csv.DictReader(f)}
+    assert list(rows) == list(SHORTCUT_OBJECTIVES)
+    flow_s = float(rows["flow@9"]["train_s_mean"])
+    for name in ("ctm", "lmd"):
+        assert float(rows[name]["teacher_s_mean"]) == flow_s
+        assert float(rows[name]["train_s_mean"]) > flow_s
+    assert float(rows["meanflow"]["teacher_s_mean"]) == 0.0
+    assert rows["ctm:zero"]["train_s_mean"] == rows["ctm"]["train_s_mean"]  # one network
+    assert float(rows["mip"]["time_vs_mip"]) == 1.0
 
 
 def test_summary_mean_and_std():

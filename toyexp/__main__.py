@@ -4,12 +4,14 @@
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
     python -m toyexp --full                           # 256 wide, both conds and losses (~1 h)
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
+    python -m toyexp --shortcuts --workers 1          # S1: CTM, LMD, MeanFlow vs MIP and flow
 
 See ``toyexp/runner.py`` for the objective spec syntax and ``toyexp/tasks/*.py`` for the data
 and every metric.
 """
 
 import argparse
+import math
 import multiprocessing
 import os
 import shlex
@@ -26,6 +28,8 @@ from .runner import (
     FULL_OBJECTIVES,
     FULL_TASKS,
     LOSSES,
+    SHORTCUT_OBJECTIVES,
+    SHORTCUT_TASKS,
     make_jobs,
     parse_spec,
     plot_steps,
@@ -35,6 +39,7 @@ from .runner import (
     table,
     task_configs,
     task_data,
+    warm_up,
     write_csv,
 )
 
@@ -48,8 +53,10 @@ report), lie (A3: components rotating at increasing speeds; configs resolvable a
 
 Objective specs: name[variant]@nfe:noise, e.g. regression, flow@9, flow@1, flow@9:zero
 (integrate from z = 0), flow@9:mean (average over z, with its spread), mip@1 (the one-step
-read-out), tsd[appendix], straight_flow[toy_code]@9 (the authors' toy-code "straight flow").
-Read-outs of the same objective share one trained network. Default: each task's own list.
+read-out), tsd[appendix], straight_flow[toy_code]@9 (the authors' toy-code "straight flow"),
+ctm, lmd, meanflow (few-step shortcut policies, 2 jumps; ctm@1 one jump), or the name of any
+objective file added to toyexp/objectives/. Read-outs of the same objective share one trained
+network. Default: each task's own list.
 """
 
 
@@ -141,6 +148,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         "(about an hour on 2 cores)",
     )
     parser.add_argument(
+        "--shortcuts",
+        action="store_true",
+        help="claim S1: the few-step shortcut policies beside MIP and flow "
+        f"({' '.join(SHORTCUT_OBJECTIVES)}) on {' '.join(SHORTCUT_TASKS)} unless --objectives / "
+        "--task say otherwise, training time end to end (CTM's and LMD's include their teacher "
+        "flow's); also prints a training-time table and writes shortcuts.csv",
+    )
+    parser.add_argument(
         "--workers",
         type=_count(1),
         default=min(2, os.cpu_count() or 1),
@@ -156,6 +171,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.task is None:
         args.task = list(FULL_TASKS) if args.full else ["all"]
+        args.task = list(SHORTCUT_TASKS) if args.shortcuts else args.task
+    if args.shortcuts and not args.objectives:
+        args.objectives = [parse_spec(s) for s in SHORTCUT_OBJECTIVES]
     if args.full and not args.objectives:
         args.objectives = [parse_spec(s) for s in FULL_OBJECTIVES]
     cond = args.cond or ("both" if args.full else None)
@@ -179,16 +197,25 @@ def _init_worker() -> None:
     torch.set_num_threads(1)
 
 
-def execute(jobs, workers: int, progress: bool) -> list[dict]:
-    """Run ``jobs`` (in ``workers`` processes when > 1) with a progress bar."""
+def _init_timed_worker(jobs) -> None:
+    torch.set_num_threads(1)
+    warm_up(jobs)
+
+
+def execute(jobs, workers: int, progress: bool, timed: bool = False) -> list[dict]:
+    """Run ``jobs`` (in ``workers`` processes when > 1) with a progress bar; ``timed``: warm
+    each process up first (``warm_up``), for training times that compare."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
     results = []
+    if timed and workers == 1:
+        warm_up(jobs)
     if workers == 1:
         for job in jobs:
             results.append(_portable(job))
             bar.update()
     else:
-        with multiprocessing.get_context().Pool(workers, initializer=_init_worker) as pool:
+        init, initargs = (_init_timed_worker, (jobs,)) if timed else (_init_worker, ())
+        with multiprocessing.get_context().Pool(workers, init, initargs) as pool:
             for result in pool.imap_unordered(_portable, jobs):
                 results.append(result)
                 bar.update()
@@ -210,8 +237,36 @@ def _order(summary, labels, conds, losses):
     return sorted(summary, key=key)
 
 
-def report(task: str, config: str, results, args) -> list[str]:
-    """Print and write everything for one task configuration; returns the printed text."""
+def shortcut_rows(task: str, config: str, summary: list[dict]) -> list[dict]:
+    """Claim S1 in one line per read-out: L2 error, the task's second key metric, training time
+    (end to end) and its ratio to MIP's."""
+    module = tasks.get(task)
+    key = module.KEY_METRICS[1] if len(module.KEY_METRICS) > 1 else None
+    timed = [r for r in summary if "train_s_mean" in r]
+    mip = next((r["train_s_mean"] for r in timed if r["objective"] == "mip"), math.nan)
+    return [
+        {
+            "task": task,
+            "config": config,
+            "objective": r["objective"],
+            "seeds": r["n"],
+            "l2_mean": r["l2_mean"],
+            "l2_std": r["l2_std"],
+            "key_metric": key or "",
+            "key_mean": r[f"{key}_mean"] if key else math.nan,
+            "key_std": r[f"{key}_std"] if key else math.nan,
+            "train_s_mean": r["train_s_mean"],
+            "train_s_std": r["train_s_std"],
+            "teacher_s_mean": r.get("teacher_s_mean", 0.0),
+            "time_vs_mip": r["train_s_mean"] / mip,
+        }
+        for r in timed
+    ]
+
+
+def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]]:
+    """Print and write everything for one task configuration; returns the printed text and the
+    summary rows."""
     printed: list[str] = []
 
     def say(text: str) -> None:
@@ -236,6 +291,9 @@ def report(task: str, config: str, results, args) -> list[str]:
     prefix = f"{task}-{config}"
     say(f"\n== {task} [{config}]: {module.describe(data)}")
     say(table(summary, module.TABLE_METRICS, show))
+    if args.shortcuts:
+        say("\ntraining time in s, end to end (CTM, LMD: their teacher flow's included)")
+        say(table([r for r in summary if "train_s_mean" in r], ("train_s",), show))
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / f"{prefix}_runs.csv", rows)
     write_csv(args.out / f"{prefix}_summary.csv", summary)
@@ -296,7 +354,7 @@ def report(task: str, config: str, results, args) -> list[str]:
             say("\ncurve distance relative to error vs truth (<< 1: the same curve)")
             say(table(pairs, ("rel_high", "rel_smooth", "rel_all"), show))
             write_csv(args.out / f"{prefix}_pairs.csv", pairs)
-    return printed
+    return printed, summary
 
 
 def main(argv=None) -> None:
@@ -312,11 +370,18 @@ def main(argv=None) -> None:
         losses=args.losses,
         full=args.full,
     )
-    results = execute(jobs, args.workers, not args.no_progress)
+    results = execute(jobs, args.workers, not args.no_progress, timed=args.shortcuts)
     pairs = list(dict.fromkeys(tc for selector in args.task for tc in task_configs(selector)))
-    printed = [line for task, config in pairs for line in report(task, config, results, args)]
+    printed, s1 = [], []
+    for task, config in pairs:
+        lines, summary = report(task, config, results, args)
+        printed += lines
+        s1 += shortcut_rows(task, config, summary) if args.shortcuts else []
+    if s1:
+        write_csv(args.out / "shortcuts.csv", s1)
     wall = time.perf_counter() - start
-    train_s = sum(r["rows"][0]["train_s"] for r in results)
+    # A distilled row's train_s includes its teacher's, trained once and counted once here.
+    train_s = sum(r["rows"][0]["train_s"] - r["rows"][0].get("teacher_s", 0.0) for r in results)
     command = shlex.join(["python", "-m", "toyexp", *(sys.argv[1:] if argv is None else argv)])
     summary = (
         f"{command}\n{len(jobs)} networks trained in {train_s:.0f} s of worker time; "

@@ -138,3 +138,106 @@ class ConditionalMLP(nn.Module):
         for block in self.blocks:
             h = block(h, cond)
         return self.out(self.out_norm(h)).view(batch, *self.act_shape)
+
+
+class _ConvFiLMBlock(nn.Module):
+    """Two ``Conv1d -> GroupNorm -> GELU`` layers over the horizon, FiLM from ``cond`` between
+    them, and a residual connection (a 1x1 convolution when the channel count changes)."""
+
+    def __init__(self, c_in: int, c_out: int, cond_dim: int, kernel: int = 5) -> None:
+        super().__init__()
+        groups = math.gcd(8, c_out)
+        self.conv1 = nn.Sequential(
+            nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2),
+            nn.GroupNorm(groups, c_out),
+            nn.GELU(approximate="tanh"),
+        )
+        self.conv2 = nn.Sequential(
+            nn.Conv1d(c_out, c_out, kernel, padding=kernel // 2),
+            nn.GroupNorm(groups, c_out),
+            nn.GELU(approximate="tanh"),
+        )
+        self.film = nn.Linear(cond_dim, 2 * c_out)
+        self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+
+    def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        y = self.conv1(h)
+        scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
+        return self.conv2(y * (1 + scale) + shift) + self.skip(h)
+
+
+class TemporalUNet(nn.Module):
+    """A small 1-D convolutional U-Net over an action chunk, FiLM-conditioned (Diffusion Policy's
+    ``ConditionalUnet1D`` design, reduced): its bias is that neighbouring actions of a chunk
+    are related, which an MLP over the flattened chunk has to learn.
+
+    The chunk ``x (B, H, A)`` is read as ``A`` channels over ``H`` time steps. ``depth`` levels
+    each halve the horizon (so ``H`` must be divisible by ``2**depth``) and double the channels
+    from ``hidden``; one block at the bottom, then the mirror image with skip connections. Every
+    block is modulated by FiLM from ``[obs embedding, time embedding]``. As in
+    ``ConditionalMLP``, the observation also enters at the bottom, as a learned ``(hidden, H)``
+    feature map added to the input convolution: with a constant ``x`` (regression, the first
+    pass of two-pass policies) a convolution alone would see a signal that is constant along
+    the horizon, and FiLM's per-channel shifts cannot make it vary in time.
+
+    Shapes: ``obs (B, obs_dim)``, ``x (B, H, A)``, ``t (B,)`` -> ``(B, H, A)``.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_shape: Sequence[int],
+        *,
+        hidden: int = 32,
+        depth: int = 2,
+        time_dim: int = 32,
+    ) -> None:
+        super().__init__()
+        if isinstance(act_shape, int) or len(act_shape) != 2:
+            raise ValueError(f"TemporalUNet needs act_shape (H, A), got {act_shape!r}")
+        horizon, act_dim = act_shape
+        if depth < 1 or horizon % 2**depth:
+            raise ValueError(f"horizon {horizon} must be divisible by 2**depth = {2**depth}")
+        self.obs_dim, self.act_shape = obs_dim, (horizon, act_dim)
+        self.time = SinusoidalTime(time_dim)
+        self.obs_embed = nn.Sequential(nn.Linear(obs_dim, hidden), nn.GELU(approximate="tanh"))
+        cond_dim = hidden + time_dim
+        self.inp = nn.Conv1d(act_dim, hidden, 5, padding=2)
+        self.obs_map = nn.Linear(obs_dim, hidden * horizon)
+        widths = [hidden * 2**level for level in range(depth + 1)]
+        self.down = nn.ModuleList(
+            _ConvFiLMBlock(widths[i], widths[i + 1], cond_dim) for i in range(depth)
+        )
+        self.pool = nn.ModuleList(
+            nn.Conv1d(widths[i + 1], widths[i + 1], 3, stride=2, padding=1) for i in range(depth)
+        )
+        self.mid = _ConvFiLMBlock(widths[-1], widths[-1], cond_dim)
+        self.unpool = nn.ModuleList(
+            nn.ConvTranspose1d(widths[i + 1], widths[i + 1], 4, stride=2, padding=1)
+            for i in range(depth)
+        )
+        self.up = nn.ModuleList(
+            _ConvFiLMBlock(2 * widths[i + 1], widths[i], cond_dim) for i in range(depth)
+        )
+        self.out = nn.Conv1d(hidden, act_dim, 1)
+
+    def forward(self, obs: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        batch = obs.shape[0]
+        if obs.dim() != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must be (B, {self.obs_dim}), got {tuple(obs.shape)}")
+        if tuple(x.shape) != (batch, *self.act_shape):
+            expected = (batch, *self.act_shape)
+            raise ValueError(f"x must be {expected} (B, *act_shape), got {tuple(x.shape)}")
+        if tuple(t.shape) != (batch,):
+            raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
+        cond = torch.cat([self.obs_embed(obs), self.time(t)], dim=1)
+        h = self.inp(x.transpose(1, 2)) + self.obs_map(obs).view(batch, -1, self.act_shape[0])
+        skips = []
+        for block, pool in zip(self.down, self.pool, strict=True):
+            h = block(h, cond)
+            skips.append(h)
+            h = pool(h)
+        h = self.mid(h, cond)
+        for i in reversed(range(len(self.up))):
+            h = self.up[i](torch.cat([self.unpool[i](h), skips[i]], dim=1), cond)
+        return self.out(h).transpose(1, 2)

@@ -1,6 +1,6 @@
 """Population optima of every objective on two 1-D conditional toys (claims T1-T4).
 
-    python -m toyexp.population [--seed 0] [--out toyexp/results]
+    python -m toyexp.population [--seed 0] [--out toyexp/results] [--shortcuts]
 
 Toys (o ~ U[-1, 1], N = 4096 training pairs):
 
@@ -28,10 +28,18 @@ o in {-0.6, -0.3, 0, 0.3, 0.6}:
 - ``samples``: (808, 2) pairs (o, a) of the default sampler on the bimodal toy, for the figure.
 - ``unimodal_err``: max over the grid of |mean of the default sampler's output - mu(o)| on the
   unimodal toy (T1-T4: every objective recovers mu(o)).
+
+``--shortcuts`` measures the few-step shortcut policies (CTM, LMD, MeanFlow at their default 2
+jumps, claim S1) beside flow and MIP instead, all at lr 1e-3 (``SHORTCUT_CONFIG``: MeanFlow's
+target contains the network's own derivative and at 2e-3 fits the mode weights poorly), and
+writes ``population_shortcuts.csv`` and ``.png``. CTM and LMD distil a flow trained first on the
+same data with the same seed (the ``flow`` row's network). For them ``first_pass_err`` is the
+one-jump read-out from z = 0, not a first pass.
 """
 
 import argparse
 import csv
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -60,6 +68,14 @@ RUNS = (
     ("mip_obs", "mip_obs", {}),
     ("mip_dagger_obs", "mip_dagger_obs", {}),
 )
+# ``--shortcuts``: the distributional few-step policies beside flow and MIP (claim S1).
+SHORTCUT_RUNS = (
+    ("flow", "flow", {}),
+    ("mip", "mip", {}),
+    ("ctm", "ctm", {}),
+    ("lmd", "lmd", {}),
+    ("meanflow", "meanflow", {}),
+)
 
 
 @dataclass(frozen=True)
@@ -71,6 +87,9 @@ class Config:
     batch_size: int = 256
     lr: float = 2e-3
     n_samples: int = 2000
+
+
+SHORTCUT_CONFIG = Config(lr=1e-3)
 
 
 def bimodal_data(n: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -87,8 +106,16 @@ def unimodal_data(n: int, generator: torch.Generator) -> tuple[torch.Tensor, tor
 
 
 def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Module:
+    """The objective's network trained on ``(obs, act)``; an objective that distils a trained
+    network (``TEACHER``) first gets that one, trained the same way and frozen."""
+    module = objectives.get(name)
+    teacher = {}
+    if getattr(module, "TEACHER", None) is not None:
+        flow = _trained(module.TEACHER, {}, obs, act, config, seed)
+        teacher = {"teacher": flow.requires_grad_(False)}
     torch.manual_seed(seed)
-    net = nets.ConditionalMLP(1, 1, hidden=config.hidden, depth=config.depth)
+    width = 1 + getattr(module, "OBS_EXTRA", 0)  # a flow map also sees its time gap
+    net = nets.ConditionalMLP(width, 1, hidden=config.hidden, depth=config.depth)
     train.fit(
         name,
         net,
@@ -100,6 +127,7 @@ def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Mod
         seed=seed,
         progress=False,
         **hparams,
+        **teacher,
     )
     return net
 
@@ -109,9 +137,10 @@ def _sample(module, net, obs, generator, hparams, **kwargs) -> torch.Tensor:
     return module.sample(net, obs, 1, generator=generator, **hparams, **kwargs)
 
 
-def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
-    """Train one row of ``RUNS`` on both toys and return its measurements."""
-    _, name, hparams = next(run for run in RUNS if run[0] == label)
+def measure(label: str, config: Config = Config(), seed: int = 0, unimodal: bool = True) -> dict:
+    """Train one row of ``RUNS`` (or ``SHORTCUT_RUNS``) on both toys (``unimodal=False``: on the
+    bimodal one only, ``unimodal_err`` NaN) and return its measurements."""
+    _, name, hparams = next(run for run in RUNS + SHORTCUT_RUNS if run[0] == label)
     module = objectives.get(name)
     data_gen = torch.Generator().manual_seed(seed)
     grid = torch.tensor(GRID)[:, None]
@@ -134,8 +163,11 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
     dense = torch.linspace(-1, 1, 101)[:, None].repeat(8, 1)
     picture = torch.cat([dense, _sample(module, net, dense, gen, hparams)], dim=1)
 
-    net = _trained(name, hparams, *unimodal_data(config.n_train, data_gen), config, seed)
-    uni = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
+    uni_err = float("nan")
+    if unimodal:
+        net = _trained(name, hparams, *unimodal_data(config.n_train, data_gen), config, seed)
+        uni = _sample(module, net, many, gen, hparams).view(len(GRID), config.n_samples)
+        uni_err = (uni.mean(dim=1) - torch.sin(2 * grid[:, 0])).abs().max().item()
     return {
         "objective": label,
         "first_pass_err": (first - mean).abs().max().item(),
@@ -146,7 +178,7 @@ def measure(label: str, config: Config = Config(), seed: int = 0) -> dict:
         "frac_between": (draws.abs() < 0.5).float().mean().item(),
         "sample_std": draws.std(dim=1).mean().item(),
         "z_std": z_std,
-        "unimodal_err": (uni.mean(dim=1) - torch.sin(2 * grid[:, 0])).abs().max().item(),
+        "unimodal_err": uni_err,
         "samples": picture,
     }
 
@@ -158,7 +190,8 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 5, figsize=(15, 8), sharex=True, sharey=True)
+    n_rows = math.ceil(len(rows) / 5)
+    fig, axes = plt.subplots(n_rows, 5, figsize=(15, 8 * n_rows / 3), sharex=True, sharey=True)
     for ax in axes.flat[len(rows) :]:
         ax.axis("off")
     for ax, row in zip(axes.flat, rows, strict=False):
@@ -188,23 +221,31 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for data, init and noise")
     parser.add_argument("--out", type=Path, default=Path("toyexp/results"), help="output dir")
+    parser.add_argument(
+        "--shortcuts",
+        action="store_true",
+        help="the few-step shortcut policies (CTM, LMD, MeanFlow) beside flow and MIP, at lr "
+        "1e-3 (claim S1); writes population_shortcuts.csv and .png",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)  # tiny networks: one thread is fastest and never oversubscribes
     start = time.time()
-    rows = [measure(label, seed=args.seed) for label, _, _ in tqdm(RUNS, desc="objectives")]
+    runs, config = (SHORTCUT_RUNS, SHORTCUT_CONFIG) if args.shortcuts else (RUNS, Config())
+    stem = "population_shortcuts" if args.shortcuts else "population"
+    rows = [measure(label, config, args.seed) for label, _, _ in tqdm(runs, desc="objectives")]
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "population.csv"
+    path = args.out / f"{stem}.csv"
     keys = [k for k in rows[0] if k != "samples"]
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(keys)
         for row in rows:
             writer.writerow([row["objective"], *(f"{row[k]:.4f}" for k in keys[1:])])
-    plot(rows, args.out / "population.png")
+    plot(rows, args.out / f"{stem}.png")
     print(" ".join(f"{k:>16s}" if i else f"{k:30s}" for i, k in enumerate(keys)))
     for r in rows:
         print(" ".join(f"{r[k]:16.3f}" if i else f"{r[k]:30s}" for i, k in enumerate(keys)))
-    print(f"config: {asdict(Config())}, seed {args.seed}")
+    print(f"config: {asdict(config)}, seed {args.seed}")
     print(f"wrote {path} in {time.time() - start:.0f}s")
 
 

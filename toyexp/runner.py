@@ -10,9 +10,11 @@ it is built from, usable from notebooks too:
 
 Objective specs: ``name[variant]@nfe:noise``, every part but the name optional.
 
-- ``name`` is a registry name of ``toyexp.objectives``; ``[variant]`` a value of its
-  ``VARIANTS`` (e.g. ``tsd[appendix]``), or ``straight_flow[toy_code]``, the authors' toy code's
-  "straight flow" (``interpolant_input=True``, see ``toyexp/objectives/straight_flow.py``).
+- ``name`` is a name ``toyexp.objectives.get`` resolves (the paper's ten, the shortcut policies
+  ``ctm``, ``lmd``, ``meanflow``, any objective file added to that folder); ``[variant]`` a
+  value of its ``VARIANTS`` (e.g. ``tsd[appendix]``), or ``straight_flow[toy_code]``, the
+  authors' toy code's "straight flow" (``interpolant_input=True``, see
+  ``toyexp/objectives/straight_flow.py``).
 - ``@nfe`` samples with that many function evaluations (``flow@1``, ``mip@1`` = the one-step
   read-out); the objective's default otherwise.
 - ``:noise`` is a sampler noise mode (``flow@9:zero`` integrates from z = 0), or ``mean``: the
@@ -23,6 +25,13 @@ Specs that differ only in ``@nfe``/``:noise`` are read-outs of one trained netwo
 ``mip@1`` train once. Every network starts from ``torch.manual_seed(seed)``; ``fit`` gets the
 same ``seed``; sampling uses a generator seeded with ``10_000 + seed``; the data of a task
 configuration are fixed (``Config.data_seed``), so seeds vary initialisation and noise only.
+
+Objectives that distil a trained network (``TEACHER``: CTM and LMD distil a flow) get it as
+``teacher=``: the network the teacher's own job trains (same seed, data and budget; cached per
+process, so one flow serves as the flow row and as every distilled row's teacher), frozen. Their
+``train_s`` is end to end, the teacher's training time (also in ``teacher_s``) plus their own.
+Flow-map objectives (``OBS_EXTRA``) get a network with that many more observation inputs.
+``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
 """
 
 import csv
@@ -32,7 +41,7 @@ import statistics
 import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import torch
@@ -55,10 +64,25 @@ FULL_OBJECTIVES = (
     "mip",
     "mip@1",
 )
+# --shortcuts defaults (claim S1): the few-step shortcut policies at their default 2 jumps (a
+# sample from z ~ N(0, I), and the free read-out from z = 0) beside MIP (2 passes) and flow at 9
+# and at 2 Euler steps, on the three tasks 50 samples can resolve.
+SHORTCUT_TASKS = FULL_TASKS
+SHORTCUT_OBJECTIVES = (
+    "flow@9",
+    "flow@2",
+    "mip",
+    "ctm",
+    "lmd",
+    "meanflow",
+    "ctm:zero",
+    "lmd:zero",
+    "meanflow:zero",
+)
 # Named options that are not a ``VARIANTS`` entry of their objective.
 EXTRA_VARIANTS = {("straight_flow", "toy_code"): {"interpolant_input": True}}
 SPEC_PATTERN = re.compile(
-    r"^(?P<name>[a-z_]+)(\[(?P<variant>[a-z_]+)\])?(@(?P<nfe>\d+))?(:(?P<noise>[a-z]+))?$"
+    r"^(?P<name>[a-z_][a-z0-9_.]*)(\[(?P<variant>[a-z_]+)\])?(@(?P<nfe>\d+))?(:(?P<noise>[a-z]+))?$"
 )
 
 
@@ -91,9 +115,7 @@ def parse_spec(text: str) -> Spec:
     if match is None:
         raise ValueError(f"bad objective spec {text!r}; expected name[variant]@nfe:noise")
     name, variant, nfe, noise = match.group("name", "variant", "nfe", "noise")
-    if name not in objectives.OBJECTIVES:
-        raise ValueError(f"unknown objective {name!r}; valid: {', '.join(objectives.OBJECTIVES)}")
-    module = objectives.get(name)
+    module = objectives.get(name)  # ValueError naming the valid choices
     if variant is not None:
         valid = list(getattr(module, "VARIANTS", ())) + [v for n, v in EXTRA_VARIANTS if n == name]
         if variant not in valid:
@@ -146,6 +168,7 @@ class Job:
         """Relative training cost, to start the longest jobs first."""
         config = self.resolved_config()
         passes = 1 if self.specs[0].name in ("regression", "flow", "straight_flow") else 2
+        passes += 1 if getattr(objectives.get(self.specs[0].name), "TEACHER", None) else 0
         return config.steps * passes * config.batch_size * config.hidden
 
 
@@ -191,6 +214,60 @@ def predict(spec: Spec, net, data: tasks.Data, n_draws: int, generator) -> tuple
     return draws.mean(dim=0), draws.std(dim=0)
 
 
+def _train(job: Job, name: str, hparams: dict) -> tuple:
+    """``(net, history, seconds)``: objective ``name`` trained for ``job``'s task and budget."""
+    config = job.resolved_config()
+    data = task_data(job.task, job.config)
+    objective = objectives.get(name)
+    torch.manual_seed(job.seed)
+    net = nets.ConditionalMLP(
+        data.train_obs.shape[1] + getattr(objective, "OBS_EXTRA", 0),
+        data.act_shape,
+        hidden=config.hidden,
+        depth=config.depth,
+        cond=job.cond,
+    )
+    start = time.perf_counter()
+    history = train.fit(
+        objective,
+        net,
+        data.train_obs,
+        data.train_act,
+        steps=config.steps,
+        batch_size=config.batch_size,
+        lr=config.lr,
+        seed=job.seed,
+        progress=False,
+        norm=job.loss,
+        **hparams,
+    )
+    return net, history, time.perf_counter() - start
+
+
+@cache
+def trained_teacher(job: Job, name: str) -> tuple:
+    """``_train`` of a teacher objective (``name``) without options, kept for the process: a
+    flow trained for a seed is both the flow row's network and its distilled rows' teacher."""
+    return _train(job, name, {})
+
+
+def teachers() -> set[str]:
+    """The objectives some shortcut objective distils (``{"flow"}``)."""
+    names = {getattr(objectives.get(name), "TEACHER", None) for name in objectives.SHORTCUTS}
+    return names - {None}
+
+
+def warm_up(jobs) -> None:
+    """Train each objective of ``jobs`` for 2 steps, untimed and uncached, so that the one-time
+    costs of a process (first allocations, the forward-mode rules a JVP loads) fall in no timed
+    network."""
+    for job in {job.specs[0].name: job for job in jobs}.values():
+        short, name = replace(job, steps=2), job.specs[0].name
+        teacher_name = getattr(objectives.get(name), "TEACHER", None)
+        extra = {} if teacher_name is None else {"teacher": _train(short, teacher_name, {})[0]}
+        _train(short, name, {**job.specs[0].hparams, **extra})
+
+
 def run_job(job: Job) -> dict:
     """Train one network and evaluate its read-outs.
 
@@ -201,29 +278,17 @@ def run_job(job: Job) -> dict:
     config = job.resolved_config()
     data = task_data(job.task, job.config)
     first = job.specs[0]
-    torch.manual_seed(job.seed)
-    net = nets.ConditionalMLP(
-        data.train_obs.shape[1],
-        data.act_shape,
-        hidden=config.hidden,
-        depth=config.depth,
-        cond=job.cond,
-    )
-    start = time.perf_counter()
-    history = train.fit(
-        first.name,
-        net,
-        data.train_obs,
-        data.train_act,
-        steps=config.steps,
-        batch_size=config.batch_size,
-        lr=config.lr,
-        seed=job.seed,
-        progress=False,
-        norm=job.loss,
-        **first.hparams,
-    )
-    train_s = time.perf_counter() - start
+    key, timing = replace(job, specs=()), {}
+    teacher_name = getattr(objectives.get(first.name), "TEACHER", None)
+    if teacher_name is not None:
+        teacher, _, teacher_s = trained_teacher(key, teacher_name)
+        teacher.requires_grad_(False)  # trained already; the student's loss only reads it
+        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher})
+        train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
+    elif first.name in teachers() and not first.hparams:
+        net, history, train_s = trained_teacher(key, first.name)
+    else:
+        net, history, train_s = _train(job, first.name, first.hparams)
     rows, preds = [], {}
     for spec in job.specs:
         start = time.perf_counter()
@@ -240,6 +305,7 @@ def run_job(job: Job) -> dict:
                 "steps": config.steps,
                 "seed": job.seed,
                 "train_s": train_s,
+                **timing,
                 "eval_s": time.perf_counter() - start,
                 "final_loss": sum(history[-50:]) / len(history[-50:]),
                 **metrics,

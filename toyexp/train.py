@@ -6,9 +6,16 @@ Adam on ``objective.loss``; minibatches are drawn by shuffling the data once per
 drives the batch order and every noise draw of the objective (through one ``torch.Generator``),
 so the same seed, data and initial network give the same loss history. Network initialisation is
 the caller's (seed it with ``torch.manual_seed`` before building the network).
+
+Options for longer runs (all off by default): a learning-rate warm-up and decay, decoupled
+weight decay (AdamW's), gradient-norm clipping, an exponential moving average (EMA) of the
+weights with an optional warm-up, and a ``callback`` that sees the weights being trained (the
+averaged ones under EMA) every ``callback_every`` steps, for learning curves.
 """
 
 import copy
+import math
+from collections.abc import Callable
 from types import ModuleType
 
 import torch
@@ -16,7 +23,32 @@ from tqdm.auto import tqdm
 
 from . import objectives
 
-LR_SCHEDULES = ("constant", "cosine")
+LR_SCHEDULES = ("constant", "cosine", "linear")
+
+
+def lr_factor(step: int, steps: int, schedule: str, warmup: float, final: float) -> float:
+    """Multiplier of the peak learning rate at ``step`` (0-based) of ``steps``.
+
+    A linear warm-up from ~0 over the first ``warmup`` fraction of the steps, then ``schedule``:
+    ``"constant"`` stays at 1, ``"cosine"`` and ``"linear"`` decay towards ``final``, reached
+    after the last step (without warm-up and with ``final = 0`` the cosine is PyTorch's
+    ``CosineAnnealingLR(T_max=steps)``).
+    """
+    n_warm = int(round(warmup * steps))
+    if step < n_warm:
+        return (step + 1) / n_warm
+    if schedule == "constant":
+        return 1.0
+    progress = (step - n_warm) / max(steps - n_warm, 1)
+    shape = 0.5 * (1 + math.cos(math.pi * progress)) if schedule == "cosine" else 1 - progress
+    return final + (1 - final) * shape
+
+
+def ema_decay(step: int, ema: float, warmup: bool) -> float:
+    """The EMA decay at ``step`` (0-based): ``ema``, or with warm-up
+    ``min(ema, (1 + n) / (10 + n))`` at the n-th update, so that early averages do not remember
+    the random initialisation."""
+    return min(ema, (1 + step) / (10 + step)) if warmup else ema
 
 
 def fit(
@@ -30,8 +62,14 @@ def fit(
     lr: float,
     seed: int,
     ema: float | None = None,
+    ema_warmup: bool = False,
     weight_decay: float = 0.0,
     lr_schedule: str = "constant",
+    warmup: float = 0.0,
+    lr_final: float = 0.0,
+    grad_clip: float | None = None,
+    callback: Callable[[int, torch.nn.Module], None] | None = None,
+    callback_every: int = 0,
     progress: bool = True,
     **hparams,
 ) -> list[float]:
@@ -45,9 +83,14 @@ def fit(
         seed: seeds the batch order and all noise draws.
         ema: decay of an exponential moving average of the weights (e.g. 0.999); when set,
             the averaged weights are copied into ``net`` at the end.
-        weight_decay: Adam's L2 penalty (0 by default).
-        lr_schedule: ``"constant"`` or ``"cosine"`` (from ``lr`` down to 0 at the last step,
-            no warm-up).
+        ema_warmup: ramp the decay up as ``(1 + n) / (10 + n)`` (see ``ema_decay``).
+        weight_decay: decoupled weight decay (AdamW); 0 by default (plain Adam).
+        lr_schedule: ``"constant"``, ``"cosine"`` or ``"linear"`` decay (see ``lr_factor``).
+        warmup: fraction of the steps spent warming the rate up linearly (0: none).
+        lr_final: the decayed rate at the last step, as a fraction of ``lr``.
+        grad_clip: clip the gradient's global norm to this (None: no clipping).
+        callback: ``callback(step, model)`` after ``step`` steps (every ``callback_every``, and
+            after the last), with the averaged weights under EMA; it must not change them.
         progress: show a tqdm bar with the running loss.
         **hparams: passed to ``objective.loss`` (``norm``, ``t_star``, ``variant``, ...).
 
@@ -64,37 +107,52 @@ def fit(
         raise ValueError(f"steps and batch_size must be positive, got {steps}, {batch_size}")
     if lr_schedule not in LR_SCHEDULES:
         raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: {', '.join(LR_SCHEDULES)}")
-    generator = torch.Generator().manual_seed(seed)
-    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-    scheduler = (
-        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=steps)
-        if lr_schedule == "cosine"
-        else None
-    )
+    if not 0.0 <= warmup < 1.0:
+        raise ValueError(f"warmup is a fraction of the steps in [0, 1), got {warmup}")
+    generator = torch.Generator(device=obs.device).manual_seed(seed)
+    if weight_decay:
+        optimizer = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
+    else:
+        optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+    schedule = None
+    if lr_schedule != "constant" or warmup > 0:
+        schedule = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, lambda s: lr_factor(s, steps, lr_schedule, warmup, lr_final)
+        )
     averaged = copy.deepcopy(net).requires_grad_(False) if ema is not None else None
     n, batch_size = obs.shape[0], min(batch_size, obs.shape[0])
-    order, cursor = torch.randperm(n, generator=generator), 0
+    order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
     history: list[float] = []
     net.train()
     bar = tqdm(range(steps), desc=f"fit {module.NAME}", disable=not progress, leave=False)
     for step in bar:
         if cursor + batch_size > n:
-            order, cursor = torch.randperm(n, generator=generator), 0
+            order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
         idx = order[cursor : cursor + batch_size]
         cursor += batch_size
         loss = module.loss(net, obs[idx], act[idx], generator=generator, **hparams)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
         optimizer.step()
-        if scheduler is not None:
-            scheduler.step()
+        if schedule is not None:
+            schedule.step()
         if averaged is not None:
+            decay = ema_decay(step, ema, ema_warmup)
             with torch.no_grad():
                 for avg, param in zip(averaged.parameters(), net.parameters(), strict=True):
-                    avg.lerp_(param, 1 - ema)
+                    avg.lerp_(param, 1 - decay)
         history.append(loss.item())
         if progress and (step % 50 == 0 or step == steps - 1):
             bar.set_postfix(loss=f"{sum(history[-50:]) / len(history[-50:]):.4f}")
+        if callback is not None and (
+            step == steps - 1 or (callback_every and (step + 1) % callback_every == 0)
+        ):
+            model = averaged if averaged is not None else net
+            model.eval()
+            callback(step + 1, model)
+            net.train()
     if averaged is not None:
         net.load_state_dict(averaged.state_dict())
     net.eval()

@@ -97,5 +97,7 @@ def sample(
         return integrate(net, obs, initial_noise(noise, shape, generator, obs), nfe)
     # The mean action: integrate n_samples draws per observation in one batch, then average.
     repeated = obs.repeat_interleave(n_samples, dim=0)
-    z = torch.randn((shape[0] * n_samples, *shape[1:]), generator=generator, dtype=obs.dtype)
+    z = torch.randn(
+        (shape[0] * n_samples, *shape[1:]), generator=generator, dtype=obs.dtype, device=obs.device
+    )
     return integrate(net, repeated, z, nfe).view(shape[0], n_samples, *shape[1:]).mean(dim=1)

@@ -49,7 +49,7 @@ def loss(
 ) -> torch.Tensor:
     """|| pi(o, 0, 0) - a || + || pi(o, t* a + (1 - t*) z, t*) - a ||."""
     check_batch(obs, act)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs, torch.zeros_like(act), 0.0)
     second = at_time(net, obs, t_star * act + (1 - t_star) * z, t_star)
     return error(first, act, norm) + error(second, act, norm)
@@ -74,12 +74,16 @@ def sample(
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     noise = choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     a0 = at_time(net, obs, zeros, 0.0)
     a0 = a0 if perturb is None else perturb(a0)
     if nfe == 1:
         return a0
     x = t_star * a0
     if noise == "gaussian":
-        x = x + (1 - t_star) * torch.randn(a0.shape, generator=generator, dtype=a0.dtype)
+        x = x + (1 - t_star) * torch.randn(
+            a0.shape, generator=generator, dtype=a0.dtype, device=a0.device
+        )
     return at_time(net, obs, x, t_star)

@@ -40,7 +40,7 @@ def loss(
 ) -> torch.Tensor:
     """|| pi(o,0,0) - t* a || + || pi(o, t* sg(pi(o,0,0)) + (1-t*) z, t*) - a ||."""
     check_batch(obs, act)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs, torch.zeros_like(act), 0.0)
     second = at_time(net, obs, t_star * first.detach() + (1 - t_star) * z, t_star)
     return error(first, t_star * act, norm) + error(second, act, norm)
@@ -65,7 +65,9 @@ def sample(
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     first = at_time(net, obs, zeros, 0.0)
     first = first if perturb is None else perturb(first)
     return first / t_star if nfe == 1 else at_time(net, obs, t_star * first, t_star)

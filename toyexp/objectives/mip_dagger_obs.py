@@ -45,8 +45,8 @@ def loss(
     """|| p - t* a || + || pi(o, t* sg(p) + (1-t*) z, t*) - a ||, p = pi(o + s z_o, 0, 0)."""
     check_batch(obs, act)
     obs_noise = 1 - t_star if obs_noise is None else obs_noise
-    z_obs = torch.randn(obs.shape, generator=generator, dtype=obs.dtype)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z_obs = torch.randn(obs.shape, generator=generator, dtype=obs.dtype, device=obs.device)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs + obs_noise * z_obs, torch.zeros_like(act), 0.0)
     second = at_time(net, obs, t_star * first.detach() + (1 - t_star) * z, t_star)
     return error(first, t_star * act, norm) + error(second, act, norm)

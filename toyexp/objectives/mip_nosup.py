@@ -58,7 +58,7 @@ def loss(
     """|| pi(o, t* sg(pi(o,0,0)) + (1-t*) z, t*) - a || (no sg for ``end_to_end``)."""
     check_batch(obs, act)
     check_variant(NAME, variant, VARIANTS)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs, torch.zeros_like(act), 0.0)
     if variant == "printed":
         first = first.detach()
@@ -86,7 +86,9 @@ def sample(
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     check_variant(NAME, variant, VARIANTS)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     first = at_time(net, obs, zeros, 0.0)
     first = first if perturb is None else perturb(first)
     return first if nfe == 1 else at_time(net, obs, t_star * first, t_star)

@@ -46,8 +46,8 @@ def loss(
     """|| pi(o + s z_o, 0, 0) - t* a || + || pi(o, t* a + (1-t*) z, t*) - a ||, s = obs_noise."""
     check_batch(obs, act)
     obs_noise = 1 - t_star if obs_noise is None else obs_noise
-    z_obs = torch.randn(obs.shape, generator=generator, dtype=obs.dtype)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z_obs = torch.randn(obs.shape, generator=generator, dtype=obs.dtype, device=obs.device)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs + obs_noise * z_obs, torch.zeros_like(act), 0.0)
     second = at_time(net, obs, t_star * act + (1 - t_star) * z, t_star)
     return error(first, t_star * act, norm) + error(second, act, norm)
@@ -72,7 +72,9 @@ def sample(
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     first = at_time(net, obs, zeros, 0.0)
     first = first if perturb is None else perturb(first)
     return first / t_star if nfe == 1 else at_time(net, obs, first, t_star)

@@ -35,5 +35,7 @@ def sample(net, obs: torch.Tensor, act_shape, *, nfe=None, noise=None, generator
     """a = pi(o, 0, 0). Deterministic; returns ``(B, *act_shape)``."""
     choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     return at_time(net, obs, zeros, 0.0)

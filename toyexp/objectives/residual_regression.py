@@ -92,7 +92,9 @@ def sample(
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)
     choose(NAME, "noise", noise, DEFAULT_NOISE, NOISE_MODES)
     check_variant(NAME, variant, VARIANTS)
-    zeros = torch.zeros((obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype)
+    zeros = torch.zeros(
+        (obs.shape[0], *action_shape(act_shape)), dtype=obs.dtype, device=obs.device
+    )
     first = at_time(net, obs, zeros, 0.0)
     first = first if perturb is None else perturb(first)
     if variant == "main":

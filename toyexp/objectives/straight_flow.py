@@ -53,9 +53,9 @@ def loss(
 ) -> torch.Tensor:
     """|| pi(o, z, 0) - a || with z ~ N(0, I); || pi(o, I_t, 0) - a || if ``interpolant_input``."""
     check_batch(obs, act)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     if interpolant_input:
-        t = torch.rand(act.shape[0], generator=generator, dtype=act.dtype)
+        t = torch.rand(act.shape[0], generator=generator, dtype=act.dtype, device=act.device)
         t_ = t.view(-1, *([1] * (act.dim() - 1)))
         z = t_ * act + (1 - t_) * z
     return error(at_time(net, obs, z, 0.0), act, norm)

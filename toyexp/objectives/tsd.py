@@ -70,7 +70,7 @@ def loss(
     """Main: || pi(o,z,0) - I_t*/t* || + || pi(o,I_t*,t*) - a ||; appendix: see module docstring."""
     check_batch(obs, act)
     check_variant(NAME, variant, VARIANTS)
-    z = torch.randn(act.shape, generator=generator, dtype=act.dtype)
+    z = torch.randn(act.shape, generator=generator, dtype=act.dtype, device=act.device)
     first = at_time(net, obs, z, 0.0)
     if variant == "main":
         interpolant = t_star * act + (1 - t_star) * z

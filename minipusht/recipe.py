@@ -1,0 +1,371 @@
+"""The training-recipe search: closed-loop score against training time, one knob at a time.
+
+    python -m minipusht recipe --jobs 2                      # every knob, into outputs/
+    python -m minipusht recipe --knobs size ema --objectives flow
+    python -m minipusht recipe --out minipusht/results       # extend the committed results
+
+Every run starts from ``BASE`` (the ``TrainConfig`` default before this search) and changes one
+knob. While it trains it is paused at ``CURVE_POINTS`` evenly spaced steps and its current
+weights (the averaged ones under EMA) are scored in closed loop on the 100 evaluation states
+(``evaluate(policy, 100, seed=0)``), so every run is a learning curve of score (the paper's
+metric: mean over episodes of the maximum reward ``clip(coverage / 0.95, 0, 1)``) and success
+(coverage > 0.95) against training seconds. Flow's finished runs are also read out at other
+numbers of Euler steps (knob ``nfe``, no training).
+
+Runs already in ``<out>/recipe_runs.csv`` are skipped, so the search resumes across sessions;
+``recipe.csv`` (the last point of every run) and ``recipe.png`` are rewritten from it.
+Training seconds are measured per process while ``--jobs`` processes share the machine.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from minipusht import report
+from minipusht.policy import TrainConfig
+
+BASE = TrainConfig()
+BASE_DATA = "deterministic_s0_n1000"
+OBJECTIVES = ("regression", "flow", "mip")
+CURVE_POINTS = 4
+CURVE_POINTS_OF = {"long": 10}  # knobs measured more often than CURVE_POINTS
+EPISODES = 100
+NFES = (1, 3, 20)  # flow's read-outs beside its default 9
+# knob -> [(setting label, TrainConfig changes, dataset or None for BASE_DATA, objectives)]
+KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
+    "base": [("128x3, 20k, batch 256, lr 1e-3", {}, None, OBJECTIVES)],
+    "size": [
+        ("64x3", {"hidden": 64}, None, OBJECTIVES),
+        ("256x4", {"hidden": 256, "depth": 4}, None, OBJECTIVES),
+        ("128x6", {"depth": 6}, None, OBJECTIVES),
+    ],
+    "steps": [("60k", {"steps": 60_000}, None, OBJECTIVES)],
+    "batch": [
+        ("64", {"batch_size": 64}, None, OBJECTIVES),
+        ("1024", {"batch_size": 1024, "steps": 10_000}, None, OBJECTIVES),
+    ],
+    "lr": [
+        ("3e-4", {"lr": 3e-4}, None, OBJECTIVES),
+        ("3e-3", {"lr": 3e-3}, None, OBJECTIVES),
+        ("warm-up 5% + cosine to 0", {"warmup": 0.05, "lr_schedule": "cosine"}, None, OBJECTIVES),
+        (
+            "warm-up 5% + linear to 0.1",
+            {"warmup": 0.05, "lr_schedule": "linear", "lr_final": 0.1},
+            None,
+            OBJECTIVES,
+        ),
+    ],
+    "ema": [
+        ("0.999 with warm-up", {"ema": 0.999, "ema_warmup": True}, None, OBJECTIVES),
+        ("0.995 with warm-up", {"ema": 0.995, "ema_warmup": True}, None, OBJECTIVES),
+    ],
+    "obs": [
+        ("state", {"obs": "state"}, None, OBJECTIVES),
+        ("block frame", {"obs": "block"}, None, OBJECTIVES),
+    ],
+    "action_frame": [
+        ("relative", {"action_frame": "relative"}, None, OBJECTIVES),
+        ("block", {"action_frame": "block"}, None, OBJECTIVES),
+    ],
+    "demos": [
+        ("200", {}, "deterministic_s0_n200", OBJECTIVES),
+        ("500", {}, "deterministic_s0_n500", OBJECTIVES),
+    ],
+    "expert": [("previous expert: push 8 px, travel 25 px", {}, "slow_expert", OBJECTIVES)],
+    "time_sampling": [
+        ("logit-normal", {"time_sampling": "logit_normal"}, None, ("flow",)),
+        ("beta(1.5, 1)", {"time_sampling": "beta"}, None, ("flow",)),
+    ],
+    "arch": [("U-Net 16 ch., 2 levels", {"arch": "unet", "hidden": 16, "depth": 2}, None,
+              OBJECTIVES)],
+    # How far training keeps paying: the combination below, five times longer.
+    "long": [
+        ("256x4, block-frame obs, EMA 0.999, 100k steps",
+         {"hidden": 256, "depth": 4, "obs": "block", "ema": 0.999, "ema_warmup": True,
+          "steps": 100_000}, None, OBJECTIVES),
+    ],
+    # Not one knob: the best settings of the single-knob runs so far, combined (a candidate).
+    "combined": [
+        ("256x4, block-frame obs, EMA 0.999",
+         {"hidden": 256, "depth": 4, "obs": "block", "ema": 0.999, "ema_warmup": True}, None,
+         OBJECTIVES),
+    ],
+}  # fmt: skip
+
+
+# Datasets the search makes itself (not shipped): name -> (style, episodes, ExpertConfig changes).
+MADE_DATA = {"slow_expert": ("deterministic", 1000, {"max_push": 8.0, "travel_step": 25.0})}
+
+
+def dataset_path(name: str) -> str:
+    """A shipped dataset's name as is; a ``MADE_DATA`` one collected once into outputs/."""
+    if name not in MADE_DATA:
+        return name
+    from minipusht import data
+    from minipusht.expert import ExpertConfig
+
+    style, episodes, changes = MADE_DATA[name]
+    path = report.OUTPUTS_DIR / "data" / f"{name}_{style}_s0_n{episodes}.npz"
+    if not path.exists():
+        ds = data.collect(style, episodes, 0, config=ExpertConfig(**changes), progress=False)
+        data.save(ds, path)
+    return str(path)
+
+
+def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,)) -> list[dict]:
+    """The runs of ``knobs`` (default: all), as dicts with knob, setting, objective, seed,
+    config and dataset."""
+    unknown = set(knobs or ()) - set(KNOBS)
+    if unknown:
+        raise ValueError(f"unknown knob {sorted(unknown)[0]!r}; valid: {', '.join(KNOBS)}")
+    out = []
+    for knob in knobs or KNOBS:
+        for setting, changes, dataset, allowed in KNOBS[knob]:
+            for objective in (o for o in objectives if o in allowed):
+                for seed in seeds:
+                    config = replace(BASE, objective=objective, **changes)
+                    out.append(
+                        {"knob": knob, "setting": setting, "objective": objective, "seed": seed,
+                         "config": config, "dataset": dataset or BASE_DATA}
+                    )  # fmt: skip
+    return out
+
+
+def _score(policy, nfe=None) -> dict:
+    from minipusht.train_eval import evaluate
+
+    r = evaluate(policy, EPISODES, seed=0, nfe=nfe, progress=False)
+    return {
+        "score": round(r["score"], 4),
+        "success": round(r["success"], 4),
+        "episode_steps": round(float(r["steps"].mean()), 1),
+    }
+
+
+def flop_per_step(config: TrainConfig) -> int:
+    """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
+    batch, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the optimiser's
+    and the elementwise work are left out, a few per cent here)."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from minipusht.policy import FEATURE_DIMS, ChunkPolicy
+    from toyexp import objectives
+
+    net = ChunkPolicy.build_net(config)
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+    act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
+    with FlopCounterMode(display=False) as counter:
+        loss = objectives.get(config.objective).loss(
+            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs()
+        )
+        loss.backward()
+    return int(counter.get_total_flops())
+
+
+def _key(row: dict) -> tuple:
+    return (row["knob"], row["setting"], row["objective"], str(row["seed"]))
+
+
+def _complete(rows: list[dict], run: dict) -> bool:
+    """Whether ``rows`` hold the last learning-curve point of ``run``."""
+    last = str(run["config"].steps)
+    return any(_key(r) == _key(run) and str(r["step"]) == last for r in rows)
+
+
+def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
+    """Train one run, writing each learning-curve point to ``run["csv"]`` as it is measured
+    (an interrupted run leaves its curve so far); flow's base run is also read out at ``NFES``.
+    Returns (the last point, the read-out rows still to write), or (None, []) when another
+    process has completed the run in the meantime."""
+    import torch
+
+    from minipusht.train_eval import train
+
+    path = run["csv"]
+    if path.exists() and _complete(report.read_csv(path), run):
+        return None, []
+    _drop(path, _key(run))  # the partial curve of an interrupted attempt
+    torch.set_num_threads(1)
+    flop = flop_per_step(run["config"])
+    head = {k: run[k] for k in ("knob", "setting", "objective", "seed")}
+
+    def curve(policy, point: dict) -> dict:
+        measured = _score(policy)
+        head["parameters"] = policy.n_parameters()
+        tflop = round(point["step"] * flop / 1e12, 3)
+        _append(path, [head | {"nfe": ""} | point | measured | {"tflop": tflop}])
+        return measured
+
+    policy, meta = train(
+        run["config"], dataset_path(run["dataset"]), run["seed"], progress=False, retrain=True,
+        curve=curve, curve_points=run["points"],
+    )  # fmt: skip
+    last = meta["curve"][-1]
+    rows = []
+    if run["objective"] == "flow" and run["knob"] == "base":
+        point = {"step": last["step"], "train_seconds": last["train_seconds"]}
+        point["tflop"] = round(last["step"] * flop / 1e12, 3)
+        for nfe in NFES:
+            rows.append(head | {"knob": "nfe", "setting": f"{nfe} Euler steps", "nfe": nfe}
+                        | point | _score(policy, nfe))  # fmt: skip
+    return head | last, rows
+
+
+def run(knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None) -> list[dict]:
+    """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
+    hold to its last step yet."""
+    out_dir = Path(out_dir or report.OUTPUTS_DIR / "recipe")
+    path = out_dir / "recipe_runs.csv"
+    rows = report.read_csv(path) if path.exists() else []
+    todo = [
+        r | {"csv": path, "points": CURVE_POINTS_OF.get(r["knob"], CURVE_POINTS)}
+        for r in runs(knobs, objectives, seeds)
+        if not _complete(rows, r)
+    ]
+    print(f"recipe: {len(todo)} runs to train (results in {path})", flush=True)
+    start = time.perf_counter()
+    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
+    try:
+        for last, extra in (pool.imap_unordered if pool else map)(_run_one, todo):
+            if last is None:
+                continue
+            rows = _append(path, extra) if extra else report.read_csv(path)
+            print(
+                f"  {last['knob']:13s} {last['setting']:30s} {last['objective']:10s} "
+                f"score {last['score']:.3f} success {last['success']:.2f} "
+                f"({last['train_seconds']:.0f} s, {time.perf_counter() - start:.0f} s so far)",
+                flush=True,
+            )
+    finally:
+        if pool is not None:
+            pool.close()
+    rows = report.read_csv(path) if path.exists() else []
+    if rows:
+        write_summary(rows, out_dir)
+    return rows
+
+
+def _drop(path: Path, key: tuple) -> None:
+    """Remove the rows of ``key`` from the CSV at ``path`` (under the file lock)."""
+    import fcntl
+
+    if not path.exists():
+        return
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = report.read_csv(path)
+        kept = [r for r in rows if _key(r) != key]
+        if len(kept) != len(rows):
+            report.write_csv(path, kept)
+
+
+def _append(path: Path, new: list[dict]) -> list[dict]:
+    """Add ``new`` rows to the CSV at ``path`` under a file lock (several ``recipe`` processes
+    may share one results folder) and return all its rows."""
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = (report.read_csv(path) if path.exists() else []) + new
+        report.write_csv(path, rows)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """The final point of every run as a markdown table, base first, then knob by knob."""
+    final: dict[tuple, dict] = {}
+    for r in _with_tflop(rows):
+        key = (r["knob"], r["setting"], r["objective"], str(r["seed"]))
+        if key not in final or int(r["step"]) >= int(final[key]["step"]):
+            final[key] = r
+    lines = [
+        "| knob | setting | objective | score | success | steps | TFLOP | train s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in final.values():
+        lines.append(
+            f"| {r['knob']} | {r['setting']} | {r['objective']} | {float(r['score']):.3f} | "
+            f"{float(r['success']):.2f} | {r['step']} | {float(r['tflop']):.1f} | "
+            f"{float(r['train_seconds']):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def _with_tflop(rows: list[dict]) -> list[dict]:
+    """Rows with their ``tflop`` (training compute so far) filled in where it is missing."""
+    configs = {(r["knob"], r["setting"], r["objective"]): r["config"] for r in runs()}
+    cost: dict[tuple, int] = {}
+    out = []
+    for r in rows:
+        key = ("base", next(iter(KNOBS["base"]))[0], r["objective"]) if r["knob"] == "nfe" else (
+            r["knob"], r["setting"], r["objective"])  # fmt: skip
+        if str(r.get("tflop", "")) == "" and key in configs:
+            if key not in cost:
+                cost[key] = flop_per_step(configs[key])
+            r = r | {"tflop": round(int(r["step"]) * cost[key] / 1e12, 3)}
+        out.append(r)
+    return out
+
+
+def write_summary(rows: list[dict], out_dir: Path) -> None:
+    """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve."""
+    rows = _with_tflop(rows)
+    final: dict[tuple, dict] = {}
+    for r in rows:
+        key = (r["knob"], r["setting"], r["objective"], str(r["seed"]), str(r.get("nfe", "")))
+        if key not in final or int(r["step"]) >= int(final[key]["step"]):
+            final[key] = r
+    report.write_csv(out_dir / "recipe.csv", list(final.values()))
+    plot(rows, out_dir / "recipe.png")
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """One panel per knob: score against training seconds, colour = objective, line style =
+    setting; the base runs drawn thin and grey-dashed in every panel for reference."""
+    knobs = [k for k in dict.fromkeys(r["knob"] for r in rows) if k not in ("base", "nfe")]
+    ncols = 4
+    nrows = max(1, -(-len(knobs) // ncols))
+    fig, axes = report.figure(nrows, ncols, figsize=(4.2 * ncols, 3.9 * nrows), squeeze=False)
+    colours = {"regression": "tab:blue", "flow": "tab:orange", "mip": "tab:green"}
+    styles = ("-", "--", "-.", ":")
+
+    def curve(ax, knob, setting, objective, **kw):
+        pts = [r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
+               (knob, setting, objective) and str(r["seed"]) == "0"]  # fmt: skip
+        if pts:
+            pts.sort(key=lambda r: int(r["step"]))
+            x = [float(r["tflop"]) for r in pts]
+            y = [float(r["score"]) for r in pts]
+            ax.plot(x, y, color=colours.get(objective, "k"), marker="o", ms=3, **kw)
+
+    flat = list(axes.flat)
+    for ax, knob in zip(flat, knobs, strict=False):
+        for objective in colours:
+            base = [r for r in rows if r["knob"] == "base" and r["objective"] == objective]
+            if base:
+                curve(ax, "base", base[0]["setting"], objective, lw=1, ls=":", alpha=0.6)
+        settings = list(dict.fromkeys(r["setting"] for r in rows if r["knob"] == knob))
+        for i, setting in enumerate(settings):
+            for objective in colours:
+                curve(ax, knob, setting, objective, ls=styles[i % len(styles)], lw=1.6)
+            ax.plot([], [], color="k", ls=styles[i % len(styles)], label=setting)
+        ax.plot([], [], color="grey", ls=":", label="base")
+        ax.set_title(knob)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("training compute (TFLOP, matmuls counted)")
+        ax.set_ylabel("score (mean max reward)")
+        ax.legend(fontsize=7, loc="upper left", frameon=False)
+        ax.grid(alpha=0.3)
+    for ax in flat[len(knobs) :]:
+        ax.axis("off")
+    fig.suptitle(
+        "Push-T recipe search, one knob at a time from the base (dotted): score on 100 "
+        "evaluation episodes; blue = regression, orange = flow, green = MIP"
+    )
+    report.save(fig, path)

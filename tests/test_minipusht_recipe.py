@@ -1,0 +1,216 @@
+"""The training recipe's machinery: config <-> cache key, learning curves, the public policy API,
+the temporal U-Net's network protocol, the EMA warm-up."""
+
+import copy
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+import torch
+
+import minipusht
+from minipusht import data, recipe, report
+from minipusht import train_eval as te
+from minipusht.policy import ChunkPolicy, TrainConfig
+from toyexp import nets, objectives, train
+
+te_evaluate = te.evaluate
+
+# Every field the recipe added, away from its default.
+RECIPE_CONFIG = TrainConfig(
+    objective="flow",
+    hidden=8,
+    depth=1,
+    steps=12,
+    batch_size=32,
+    ema=0.9,
+    ema_warmup=True,
+    lr_schedule="linear",
+    warmup=0.25,
+    lr_final=0.1,
+    weight_decay=1e-4,
+    grad_clip=1.0,
+    time_sampling="beta",
+    obs="block",
+    action_frame="relative",
+)
+
+
+@pytest.fixture
+def tiny_demos(tmp_path, monkeypatch):
+    monkeypatch.setattr(te, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(te, "SHIPPED_DIR", tmp_path / "shipped")
+    path = tmp_path / "demos.npz"
+    data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
+    return path
+
+
+def test_recipe_config_round_trips_through_the_checkpoint_cache(tiny_demos, monkeypatch):
+    calls, laws = [], []
+    flow = objectives.get("flow")
+    sample_time = flow.sample_time
+    monkeypatch.setattr(flow, "sample_time", lambda n, law, *a: laws.append(law) or
+                        sample_time(n, law, *a))  # fmt: skip
+
+    def curve(policy, point):
+        calls.append(policy)
+        return {"probe": float(len(calls)), "seen_step": point["step"]}
+
+    policy, meta = te.train(RECIPE_CONFIG, tiny_demos, 0, progress=False, curve=curve,
+                            curve_points=3)  # fmt: skip
+    assert policy.config == RECIPE_CONFIG
+    assert set(laws) == {"beta"} and len(laws) == RECIPE_CONFIG.steps  # the config's law of t
+    sha = data.load(tiny_demos).sha256
+    assert meta["key"] == te.cache_key(RECIPE_CONFIG, sha, 0)
+    assert te.find_checkpoint(RECIPE_CONFIG, sha, 0) == te.CACHE_DIR / (
+        te.checkpoint_name(RECIPE_CONFIG, meta["key"])
+    )
+    # Every recipe field is part of the key: changing any one of them misses the cache.
+    defaults = asdict(TrainConfig())
+    for name in (n for n in te.KEY_ADDED_FIELDS if getattr(RECIPE_CONFIG, n) != defaults[n]):
+        changed = replace(RECIPE_CONFIG, **{name: defaults[name]})
+        assert te.cache_key(changed, sha, 0) != meta["key"], name
+    # A default-valued added field stays out of the key (older checkpoints keep their names).
+    assert te.cache_key(TrainConfig(), sha, 0) == te.cache_key(
+        replace(TrainConfig(), time_sampling="uniform"), sha, 0
+    )
+    # The learning curve: 12 steps, 3 points -> steps 4, 8, 12, stored in the checkpoint.
+    assert [p["step"] for p in meta["curve"]] == [4, 8, 12]
+    assert [p["probe"] for p in meta["curve"]] == [1.0, 2.0, 3.0]
+    assert [p["seen_step"] for p in meta["curve"]] == [4, 8, 12]
+    assert all(p["train_seconds"] >= 0 for p in meta["curve"])
+    # The last measured policy is the final (EMA) network, as stored.
+    for a, b in zip(calls[-1].net.parameters(), policy.net.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def test_load_policy_and_evaluate_public_api(tiny_demos):
+    config = TrainConfig(objective="regression", hidden=8, depth=1, steps=5, batch_size=32)
+    with pytest.raises(FileNotFoundError, match="python -m minipusht train --objective regression"):
+        minipusht.load_policy("regression", dataset=str(tiny_demos), hidden=8, depth=1, steps=5,
+                              batch_size=32)  # fmt: skip
+    trained, _ = te.train(config, tiny_demos, 0, progress=False)
+    loaded = minipusht.load_policy(
+        "regression", dataset=str(tiny_demos), hidden=8, depth=1, steps=5, batch_size=32
+    )
+    for a, b in zip(trained.net.parameters(), loaded.net.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    with pytest.raises(TypeError, match="unknown TrainConfig field 'widht'"):
+        minipusht.load_policy("regression", widht=3)
+    result = minipusht.evaluate(loaded, episodes=2, reset_seeds=[5, 6], max_steps=16,
+                                progress=False)  # fmt: skip
+    assert {"score", "success", "steps"} <= set(result)
+    np.testing.assert_array_equal(result["steps"], [16, 16])
+
+
+def test_load_policy_finds_every_shipped_checkpoint():
+    paths = sorted(te.SHIPPED_DIR.glob("*.pt"))
+    assert paths, "no shipped checkpoints"
+    sha = data.load(te.DEFAULT_DATA).sha256
+    defaults = asdict(TrainConfig())
+    for path in paths:
+        policy, meta = te.load_checkpoint(path)
+        assert meta["dataset_sha256"] == sha, path.name
+        config = asdict(policy.config)
+        overrides = {k: v for k, v in config.items() if v != defaults[k] and k != "objective"}
+        found = minipusht.load_policy(policy.config.objective, meta["seed"], **overrides)
+        for a, b in zip(found.net.parameters(), policy.net.parameters(), strict=True):
+            torch.testing.assert_close(a, b)
+
+
+def test_recipe_runs_cover_every_knob_and_reject_unknown_ones():
+    all_runs = recipe.runs()
+    assert {r["knob"] for r in all_runs} == set(recipe.KNOBS)
+    assert all(r["config"].objective == r["objective"] for r in all_runs)
+    flow_only = {r["objective"] for r in all_runs if r["knob"] == "time_sampling"}
+    assert flow_only == {"flow"}
+    with pytest.raises(ValueError, match="valid: base"):
+        recipe.runs(["width"])
+
+
+def test_recipe_search_writes_curves_point_by_point_and_resumes(tiny_demos, tmp_path, monkeypatch):
+    """A tiny search end to end: every curve point in the CSV, the summary files, nothing
+    retrained on a second call, and the partial curve of an interrupted run replaced."""
+    monkeypatch.setattr(recipe, "BASE", replace(recipe.BASE, hidden=8, depth=1, steps=8))
+    monkeypatch.setattr(recipe, "BASE_DATA", str(tiny_demos))
+    monkeypatch.setattr(recipe, "EPISODES", 2)
+    monkeypatch.setattr(recipe, "NFES", (1,))
+    monkeypatch.setattr(te, "evaluate", lambda *a, **k: te_evaluate(*a, **k | {"max_steps": 8}))
+    out = tmp_path / "search"
+    rows = recipe.run(["base"], ("regression", "flow"), out_dir=out)
+    curve = [r for r in rows if r["knob"] == "base"]
+    assert [int(r["step"]) for r in curve] == [2, 4, 6, 8] * 2
+    assert {r["setting"] for r in rows if r["knob"] == "nfe"} == {"1 Euler steps"}
+    assert {"recipe_runs.csv", "recipe.csv", "recipe.png"} <= {p.name for p in out.iterdir()}
+    assert recipe.run(["base"], ("regression", "flow"), out_dir=out) == rows  # resumed: nothing
+    # An interrupted run's first points, as a killed process leaves them, are redone whole.
+    partial = [r for r in rows if r["objective"] == "regression"][:2]
+    report.write_csv(out / "recipe_runs.csv", partial)
+    again = recipe.run(["base"], ("regression",), out_dir=out)
+    assert [int(r["step"]) for r in again] == [2, 4, 6, 8]
+
+
+@pytest.mark.parametrize("name", objectives.OBJECTIVES)
+def test_temporal_unet_satisfies_the_network_protocol(name):
+    """Shapes, gradients into every parameter, and the same numbers for the same seed."""
+
+    def build_and_step(seed):
+        torch.manual_seed(seed)
+        net = nets.TemporalUNet(6, (8, 2), hidden=8, depth=2)
+        gen = torch.Generator().manual_seed(1)
+        obs, act = torch.randn(5, 6, generator=gen), torch.randn(5, 8, 2, generator=gen)
+        module = objectives.get(name)
+        loss = module.loss(net, obs, act, generator=torch.Generator().manual_seed(2))
+        grads = torch.autograd.grad(loss, list(net.parameters()), allow_unused=True)
+        out = module.sample(net, obs, (8, 2), generator=torch.Generator().manual_seed(3))
+        return loss, grads, out
+
+    loss, grads, out = build_and_step(0)
+    assert out.shape == (5, 8, 2) and torch.isfinite(out).all()
+    # Every parameter gets a finite gradient (none is cut off from the output); regression
+    # feeds x = 0, so the input convolution's weight is the one that cannot learn.
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    zero = sum(float(g.abs().sum()) == 0 for g in grads)
+    assert zero == (1 if name == "regression" else 0)
+    loss2, grads2, out2 = build_and_step(0)
+    torch.testing.assert_close(loss, loss2, rtol=0, atol=0)
+    torch.testing.assert_close(out, out2, rtol=0, atol=0)
+    loss3, _, _ = build_and_step(1)
+    assert not torch.equal(loss, loss3)
+
+
+def test_temporal_unet_output_varies_along_the_horizon_for_a_constant_input():
+    """With x = 0 (regression's input) the chunk must still vary in time: the observation map."""
+    torch.manual_seed(0)
+    net = nets.TemporalUNet(4, (8, 2), hidden=8, depth=1)
+    out = net(torch.randn(3, 4), torch.zeros(3, 8, 2), torch.zeros(3))
+    assert float(out.detach().std(dim=1).min()) > 1e-3
+    with pytest.raises(ValueError, match="divisible"):
+        nets.TemporalUNet(4, (6, 2), depth=2)
+    build = ChunkPolicy.build_net(TrainConfig(arch="unet", hidden=8, depth=2))
+    assert isinstance(build, nets.TemporalUNet)
+
+
+def test_ema_warmup_is_the_hand_computed_running_average():
+    """avg_n = d_n avg_{n-1} + (1 - d_n) w_n with d_n = min(0.9, (1 + n) / (10 + n))."""
+    torch.manual_seed(0)
+    net = nets.ConditionalMLP(2, 3, hidden=8, depth=1)
+    obs, act = torch.randn(16, 2), torch.randn(16, 3)
+    seen = []
+    start = copy.deepcopy(net)
+    # Recording the raw weights after each step needs a second, identical, EMA-free run.
+    raw = copy.deepcopy(net)
+    train.fit("regression", raw, obs, act, steps=6, batch_size=8, lr=1e-2, seed=4,
+              progress=False, callback=lambda s, m: seen.append(copy.deepcopy(m)),
+              callback_every=1)  # fmt: skip
+    train.fit("regression", net, obs, act, steps=6, batch_size=8, lr=1e-2, seed=4,
+              progress=False, ema=0.9, ema_warmup=True)  # fmt: skip
+    avg = [p.detach().clone() for p in start.parameters()]
+    for n, model in enumerate(seen):
+        decay = min(0.9, (1 + n) / (10 + n))
+        avg = [decay * a + (1 - decay) * p.detach() for a, p in zip(avg, model.parameters(),
+                                                                    strict=True)]  # fmt: skip
+    for a, p in zip(avg, net.parameters(), strict=True):
+        torch.testing.assert_close(p.detach(), a)
+    assert train.ema_decay(0, 0.999, True) == pytest.approx(0.1)
+    assert train.ema_decay(10_000, 0.999, True) == 0.999
