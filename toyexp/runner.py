@@ -28,7 +28,7 @@ configuration are fixed (``Config.data_seed``), so seeds vary initialisation and
 
 Objectives that distil a trained network (``TEACHER``: CTM and LMD distil a flow) get it as
 ``teacher=``: the network the teacher's own job trains (same seed, data and budget; cached per
-process, so one flow serves as the flow row and as every distilled row's teacher), frozen. Their
+process, so one flow serves as every distilled row's teacher and the flow row), frozen. Their
 ``train_s`` is end to end, the teacher's training time (also in ``teacher_s``) plus their own.
 Flow-map objectives (``OBS_EXTRA``) get a network with that many more observation inputs.
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
@@ -41,7 +41,7 @@ import statistics
 import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
-from functools import cache, lru_cache
+from functools import lru_cache
 from pathlib import Path
 
 import torch
@@ -244,17 +244,18 @@ def _train(job: Job, name: str, hparams: dict) -> tuple:
     return net, history, time.perf_counter() - start
 
 
-@cache
+# Teachers trained in this process, by (job without specs, objective name).
+TEACHERS: dict[tuple, tuple] = {}
+
+
 def trained_teacher(job: Job, name: str) -> tuple:
-    """``_train`` of a teacher objective (``name``) without options, kept for the process: a
-    flow trained for a seed is both the flow row's network and its distilled rows' teacher."""
-    return _train(job, name, {})
-
-
-def teachers() -> set[str]:
-    """The objectives some shortcut objective distils (``{"flow"}``)."""
-    names = {getattr(objectives.get(name), "TEACHER", None) for name in objectives.SHORTCUTS}
-    return names - {None}
+    """``_train`` of the teacher objective ``name`` for ``job``'s task, seed and budget, kept for
+    the process: a flow trained for a seed is every distilled row's teacher and, when its own
+    job comes later (``make_jobs`` starts with the dearer distilled jobs), the flow row's net."""
+    key = (replace(job, specs=()), name)
+    if key not in TEACHERS:
+        TEACHERS[key] = _train(job, name, {})
+    return TEACHERS[key]
 
 
 def warm_up(jobs) -> None:
@@ -278,15 +279,15 @@ def run_job(job: Job) -> dict:
     config = job.resolved_config()
     data = task_data(job.task, job.config)
     first = job.specs[0]
-    key, timing = replace(job, specs=()), {}
-    teacher_name = getattr(objectives.get(first.name), "TEACHER", None)
+    teacher_name, timing = getattr(objectives.get(first.name), "TEACHER", None), {}
+    kept = TEACHERS.get((replace(job, specs=()), first.name)) if not first.hparams else None
     if teacher_name is not None:
-        teacher, _, teacher_s = trained_teacher(key, teacher_name)
+        teacher, _, teacher_s = trained_teacher(job, teacher_name)
         teacher.requires_grad_(False)  # trained already; the student's loss only reads it
         net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher})
         train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
-    elif first.name in teachers() and not first.hparams:
-        net, history, train_s = trained_teacher(key, first.name)
+    elif kept is not None:  # this flow was trained already, as a teacher
+        net, history, train_s = kept
     else:
         net, history, train_s = _train(job, first.name, first.hparams)
     rows, preds = [], {}
