@@ -1,0 +1,92 @@
+"""The capstone check of notebook 01 accepts the reference answer (``tutorial/solutions/mip3.py``)
+and the library's objectives, and rejects objective files with the typical mistakes."""
+
+import importlib
+import uuid
+from pathlib import Path
+
+import pytest
+
+from toyexp import objectives
+from tutorial.checks import capstone, run
+
+REFERENCE = Path(__file__).resolve().parents[1] / "tutorial" / "solutions" / "mip3.py"
+
+
+@pytest.fixture
+def write_objective(tmp_path, monkeypatch):
+    """``write_objective(name, edits)``: the reference file with ``(old, new)`` text edits (or a
+    function of its text), as a
+    module of a fresh package on ``sys.path``; returns its dotted path."""
+    package = tmp_path / f"capstone_{uuid.uuid4().hex}"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(objectives, "LOADED", {})
+
+    def write(name: str, edits=()) -> str:
+        text = REFERENCE.read_text()
+        if callable(edits):
+            text = edits(text)
+        for old, new in () if callable(edits) else edits:
+            assert old in text, old
+            text = text.replace(old, new)
+        (package / f"{name}.py").write_text(text)
+        importlib.invalidate_caches()
+        return f"{package.name}.{name}"
+
+    return write
+
+
+def test_reference_and_library_objectives_pass(capsys):
+    assert run(capstone.check_capstone, "tutorial.solutions.mip3")
+    assert run(capstone.check_capstone, "regression")
+    assert "check_capstone: passed." in capsys.readouterr().out
+
+
+def test_unset_stub_is_not_attempted(capsys):
+    assert not run(capstone.check_capstone, None)
+    assert "not attempted" in capsys.readouterr().out
+
+
+def test_describe_sorts_into_the_notebooks_groups():
+    assert capstone.describe("tutorial.solutions.mip3")["group"] == "mode-snapping"
+    assert capstone.describe("flow")["group"] == "sampling"
+    assert capstone.describe("regression")["group"] == "mean-seeking"
+
+
+def test_unknown_name_names_the_file_to_create():
+    with pytest.raises(AssertionError, match="toyexp/objectives/no_such_objective.py"):
+        capstone.check_capstone("no_such_objective")
+
+
+@pytest.mark.parametrize(
+    "edits, message",
+    [
+        (
+            [('"distributional": False', '"distributional": "no"')],
+            "True or False",
+        ),
+        ([("DEFAULT_NFE = 3", "DEFAULT_NFE = 4")], "DEFAULT_NFE"),
+        (lambda text: text[text.index("import torch") :], "docstring"),
+        (
+            [("torch.randn(act.shape, generator=generator,", "torch.randn(act.shape,")],
+            "global random state",
+        ),
+        ([("    return total\n", "    return total.detach()\n")], "differentiable"),
+        ([("    return a\n", "    return a[:, :1]\n")], "shape"),
+    ],
+    ids=["flags", "nfe", "docstring", "global-rng", "detached", "shape"],
+)
+def test_interface_mistakes_are_rejected(write_objective, edits, message):
+    name = write_objective("broken", edits)
+    with pytest.raises(AssertionError, match=message):
+        capstone.check_capstone(name, steps=50)
+
+
+def test_an_objective_that_learns_the_wrong_target_is_rejected(write_objective):
+    check = "    check_batch(obs, act)\n"
+    edit = (check, check + "    act = -act  # every pass regresses -a\n")
+    name = write_objective("negated", [edit])
+    with pytest.raises(AssertionError, match="returns E\\[a \\| o\\]"):
+        capstone.check_capstone(name, steps=200)
