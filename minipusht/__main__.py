@@ -225,7 +225,9 @@ def _recipe(args: argparse.Namespace) -> None:
         print(recipe.table(report.read_csv(path)))
         return
     start = time.perf_counter()
-    recipe.run(args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out)
+    recipe.run(
+        args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out, args.settings
+    )
     print(f"recipe: {time.perf_counter() - start:.0f} s")
 
 
@@ -347,6 +349,7 @@ def main(argv: list[str] | None = None) -> None:
         "the committed search is minipusht/results).",
     )
     p.add_argument("--knobs", nargs="+", choices=list(recipe.KNOBS), default=None)
+    p.add_argument("--settings", nargs="+", default=None, help="only these settings' labels")
     p.add_argument("--objectives", nargs="+", choices=recipe.OBJECTIVES, default=recipe.OBJECTIVES)
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--jobs", type=int, default=2, help="runs trained at once (processes)")

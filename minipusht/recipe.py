@@ -92,6 +92,9 @@ KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
         ("256x4, block-frame obs, EMA 0.999",
          {"hidden": 256, "depth": 4, "obs": "block", "ema": 0.999, "ema_warmup": True}, None,
          OBJECTIVES),
+        ("256x4, block-frame obs and actions, EMA 0.999",
+         {"hidden": 256, "depth": 4, "obs": "block", "action_frame": "block", "ema": 0.999,
+          "ema_warmup": True}, None, OBJECTIVES),
     ],
 }  # fmt: skip
 
@@ -115,15 +118,21 @@ def dataset_path(name: str) -> str:
     return str(path)
 
 
-def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,)) -> list[dict]:
-    """The runs of ``knobs`` (default: all), as dicts with knob, setting, objective, seed,
-    config and dataset."""
+def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,), settings=None) -> list[dict]:
+    """The runs of ``knobs`` (default: all; only the ``settings`` named, if given), as dicts
+    with knob, setting, objective, seed, config and dataset."""
     unknown = set(knobs or ()) - set(KNOBS)
     if unknown:
         raise ValueError(f"unknown knob {sorted(unknown)[0]!r}; valid: {', '.join(KNOBS)}")
+    known = [setting for knob in knobs or KNOBS for setting, *_ in KNOBS[knob]]
+    missing = [s for s in settings or () if s not in known]
+    if missing:
+        raise ValueError(f"unknown setting {missing[0]!r}; valid: {'; '.join(known)}")
     out = []
     for knob in knobs or KNOBS:
         for setting, changes, dataset, allowed in KNOBS[knob]:
+            if settings is not None and setting not in settings:
+                continue
             for objective in (o for o in objectives if o in allowed):
                 for seed in seeds:
                     config = replace(BASE, objective=objective, **changes)
@@ -216,7 +225,9 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
     return head | last, rows
 
 
-def run(knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None) -> list[dict]:
+def run(
+    knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None, settings=None
+) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
     hold to its last step yet."""
     out_dir = Path(out_dir or report.OUTPUTS_DIR / "recipe")
@@ -224,7 +235,7 @@ def run(knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None) -> 
     rows = report.read_csv(path) if path.exists() else []
     todo = [
         r | {"csv": path, "points": CURVE_POINTS_OF.get(r["knob"], CURVE_POINTS)}
-        for r in runs(knobs, objectives, seeds)
+        for r in runs(knobs, objectives, seeds, settings)
         if not _complete(rows, r)
     ]
     print(f"recipe: {len(todo)} runs to train (results in {path})", flush=True)

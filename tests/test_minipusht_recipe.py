@@ -126,6 +126,10 @@ def test_recipe_runs_cover_every_knob_and_reject_unknown_ones():
     assert flow_only == {"flow"}
     with pytest.raises(ValueError, match="valid: base"):
         recipe.runs(["width"])
+    only = recipe.runs(["ema"], settings=["0.995 with warm-up"])
+    assert {r["setting"] for r in only} == {"0.995 with warm-up"}
+    with pytest.raises(ValueError, match="unknown setting 'nope'"):
+        recipe.runs(["ema"], settings=["nope"])
 
 
 def test_recipe_search_writes_curves_point_by_point_and_resumes(tiny_demos, tmp_path, monkeypatch):
