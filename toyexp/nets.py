@@ -33,6 +33,20 @@ from torch import nn
 CONDITIONINGS = ("film", "concat")
 
 
+def check_inputs(obs, x, t, obs_dim: int, act_shape: tuple[int, ...]) -> int:
+    """The batch size B, after ``ValueError`` unless ``obs (B, obs_dim)``, ``x (B, *act_shape)``
+    and ``t (B,)`` (the network protocol every network here checks at its door)."""
+    batch = obs.shape[0]
+    if obs.dim() != 2 or obs.shape[1] != obs_dim:
+        raise ValueError(f"obs must be (B, {obs_dim}), got {tuple(obs.shape)}")
+    if tuple(x.shape) != (batch, *act_shape):
+        expected = (batch, *act_shape)
+        raise ValueError(f"x must be {expected} (B, *act_shape), got {tuple(x.shape)}")
+    if tuple(t.shape) != (batch,):
+        raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
+    return batch
+
+
 class SinusoidalTime(nn.Module):
     """``t (B,) -> (B, dim)``: sines and cosines of ``2 pi f t`` for ``dim/2`` geometric f in
     [1, 128], then a small MLP. ``t`` lives in [0, 1]; 0 and the two-pass objectives' t* = 0.9 map
@@ -120,14 +134,7 @@ class ConditionalMLP(nn.Module):
                 nn.init.zeros_(module.bias)
 
     def forward(self, obs: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        batch = obs.shape[0]
-        if obs.dim() != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must be (B, {self.obs_dim}), got {tuple(obs.shape)}")
-        if tuple(x.shape) != (batch, *self.act_shape):
-            expected = (batch, *self.act_shape)
-            raise ValueError(f"x must be {expected} (B, *act_shape), got {tuple(x.shape)}")
-        if tuple(t.shape) != (batch,):
-            raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
+        batch = check_inputs(obs, x, t, self.obs_dim, self.act_shape)
         temb = self.time(t)
         if self.cond == "film":
             h = self.inp(torch.cat([x.flatten(1), obs], dim=1))
@@ -222,14 +229,7 @@ class TemporalUNet(nn.Module):
         self.out = nn.Conv1d(hidden, act_dim, 1)
 
     def forward(self, obs: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        batch = obs.shape[0]
-        if obs.dim() != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must be (B, {self.obs_dim}), got {tuple(obs.shape)}")
-        if tuple(x.shape) != (batch, *self.act_shape):
-            expected = (batch, *self.act_shape)
-            raise ValueError(f"x must be {expected} (B, *act_shape), got {tuple(x.shape)}")
-        if tuple(t.shape) != (batch,):
-            raise ValueError(f"t must be ({batch},), got {tuple(t.shape)}")
+        batch = check_inputs(obs, x, t, self.obs_dim, self.act_shape)
         cond = torch.cat([self.obs_embed(obs), self.time(t)], dim=1)
         h = self.inp(x.transpose(1, 2)) + self.obs_map(obs).view(batch, -1, self.act_shape[0])
         skips = []
