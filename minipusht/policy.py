@@ -69,8 +69,7 @@ class TrainConfig:
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
-        out = {} if self.variant is None else {"variant": self.variant}
-        return out
+        return {} if self.variant is None else {"variant": self.variant}
 
     def loss_kwargs(self) -> dict:
         """``objective_kwargs`` plus the training-only ones (flow's ``time_sampling``)."""

@@ -290,16 +290,11 @@ def _append(path: Path, new: list[dict]) -> list[dict]:
 
 def table(rows: list[dict]) -> str:
     """The final point of every run as a markdown table, base first, then knob by knob."""
-    final: dict[tuple, dict] = {}
-    for r in _with_tflop(rows):
-        key = (r["knob"], r["setting"], r["objective"], str(r["seed"]))
-        if key not in final or int(r["step"]) >= int(final[key]["step"]):
-            final[key] = r
     lines = [
         "| knob | setting | objective | score | success | steps | TFLOP | train s |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for r in final.values():
+    for r in _final_points(_with_tflop(rows)):
         lines.append(
             f"| {r['knob']} | {r['setting']} | {r['objective']} | {float(r['score']):.3f} | "
             f"{float(r['success']):.2f} | {r['step']} | {float(r['tflop']):.1f} | "
@@ -308,13 +303,23 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _final_points(rows: list[dict]) -> list[dict]:
+    """The last measured point of every run (and of every NFE read-out), in first-seen order."""
+    final: dict[tuple, dict] = {}
+    for r in rows:
+        key = (*_key(r), str(r.get("nfe", "")))
+        if key not in final or int(r["step"]) >= int(final[key]["step"]):
+            final[key] = r
+    return list(final.values())
+
+
 def _with_tflop(rows: list[dict]) -> list[dict]:
     """Rows with their ``tflop`` (training compute so far) filled in where it is missing."""
     configs = {(r["knob"], r["setting"], r["objective"]): r["config"] for r in runs()}
     cost: dict[tuple, int] = {}
     out = []
     for r in rows:
-        key = ("base", next(iter(KNOBS["base"]))[0], r["objective"]) if r["knob"] == "nfe" else (
+        key = ("base", KNOBS["base"][0][0], r["objective"]) if r["knob"] == "nfe" else (
             r["knob"], r["setting"], r["objective"])  # fmt: skip
         if str(r.get("tflop", "")) == "" and key in configs:
             if key not in cost:
@@ -327,12 +332,7 @@ def _with_tflop(rows: list[dict]) -> list[dict]:
 def write_summary(rows: list[dict], out_dir: Path) -> None:
     """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve."""
     rows = _with_tflop(rows)
-    final: dict[tuple, dict] = {}
-    for r in rows:
-        key = (r["knob"], r["setting"], r["objective"], str(r["seed"]), str(r.get("nfe", "")))
-        if key not in final or int(r["step"]) >= int(final[key]["step"]):
-            final[key] = r
-    report.write_csv(out_dir / "recipe.csv", list(final.values()))
+    report.write_csv(out_dir / "recipe.csv", _final_points(rows))
     plot(rows, out_dir / "recipe.png")
 
 
