@@ -74,7 +74,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     from minipusht.policy import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
     from toyexp.objectives import OBJECTIVES
     from toyexp.objectives.flow import TIME_SAMPLINGS
-    from toyexp.train import LR_SCHEDULES
+    from toyexp.train import LR_SCHEDULES, PRECISIONS
 
     choices = {
         "objective": list(OBJECTIVES),
@@ -86,6 +86,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         "lr_schedule": list(LR_SCHEDULES),
         "arch": list(ARCHS),
         "time_sampling": list(TIME_SAMPLINGS),
+        "precision": list(PRECISIONS),
     }
     helps = {
         "variant": "objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
@@ -103,6 +104,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         "ema_warmup": "ramp the EMA decay up as (1 + n) / (10 + n)",
         "warmup": "fraction of the steps spent warming the learning rate up",
         "lr_final": "decayed learning rate at the end, as a fraction of --lr",
+        "precision": "training arithmetic (bf16: bfloat16 autocast, ~2.5x faster on AVX-512 BF16)",
     }
     for f in fields(TrainConfig):
         default = f.default
@@ -171,6 +173,7 @@ def _eval(args: argparse.Namespace) -> None:
 
 
 def _p1(args: argparse.Namespace) -> None:
+    from minipusht import report
     from minipusht.p1 import run
 
     _threads(args)
@@ -182,6 +185,7 @@ def _p1(args: argparse.Namespace) -> None:
         ship=args.ship,
         jobs=args.jobs,
         progress=not args.quiet,
+        out_dir=Path(args.out) if args.out else report.OUTPUTS_DIR / "p1",
     )
 
 
@@ -323,8 +327,10 @@ def main(argv: list[str] | None = None) -> None:
         "p1",
         help="claim P1: regression, flow, MIP, straight flow, residual regression x 3 seeds",
         description="Train (or load) and evaluate the five objectives over three seeds; write "
-        "CSV, bar chart, filmstrip and GIF to minipusht/results/.",
+        "CSV, bar chart, filmstrip and GIF to --out (the committed results: --out "
+        "minipusht/results).",
     )
+    p.add_argument("--out", default=None, help="results folder (default: outputs/minipusht/p1)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--data", default=DEFAULT_DATA)
@@ -332,7 +338,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument(
         "--ship",
         action="store_true",
-        help="copy the first seed's checkpoints to minipusht/checkpoints/",
+        help="copy every checkpoint (float16) to minipusht/checkpoints/",
     )
     p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
     _add_run_options(p)

@@ -9,10 +9,11 @@
 - the expert: seconds per episode, and the time to collect 200 demonstrations;
 - a policy: training time (``train_eval.train`` at its default config) and 100 batched
   evaluation episodes (skipped with ``--no-policy``);
-- training throughput against the machine's limit: the single-thread float32 matmul peak
-  (best of a few 1024 x 1024 products) and, for the default network and the recipe search's
-  256 x 4 one, optimiser steps/s, the FLOP per step counted by ``torch.utils.flop_counter``
-  (``recipe.flop_per_step``), the achieved GFLOP/s and its fraction of that peak, all in one run.
+- training throughput against the machine's limit: the single-thread float32 and bfloat16
+  matmul peaks (best of a few 1024 x 1024 products) and, for the default network and the recipe
+  search's 256 x 4 one (the latter in float32 and in bfloat16 mixed precision), optimiser
+  steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``recipe.flop_per_step``),
+  the achieved GFLOP/s and its fraction of the peak of its precision, all in one run.
 """
 
 from __future__ import annotations
@@ -114,12 +115,14 @@ def expert_rates(episodes: int = 20, seed: int = 0) -> dict[str, float]:
     return out
 
 
-def matmul_peak_gflops(size: int = 1024, repeats: int = 5) -> float:
-    """Single-thread float32 matmul rate (best of ``repeats`` products of two size^2 matrices)."""
+def matmul_peak_gflops(size: int = 1024, repeats: int = 5, dtype: str = "fp32") -> float:
+    """Single-thread matmul rate in ``dtype`` ("fp32" or "bf16"; best of ``repeats`` products
+    of two size^2 matrices)."""
     import torch
 
     gen = torch.Generator().manual_seed(0)
-    a, b = torch.randn(size, size, generator=gen), torch.randn(size, size, generator=gen)
+    torch_dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
+    a, b = (torch.randn(size, size, generator=gen).to(torch_dtype) for _ in range(2))
     a @ b  # warm-up
     best = min(_timed(lambda: a @ b) for _ in range(repeats))
     return 2 * size**3 / best / 1e9
@@ -133,7 +136,8 @@ def _timed(fn) -> float:
 
 def training_roofline(steps: int = 200) -> list[dict]:
     """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP at the default and at
-    the 256 x 4 network (random data of the Push-T shapes; one thread)."""
+    the recipe's 256 x 4 network, the latter also in bfloat16 mixed precision (random data of
+    the Push-T shapes; one thread)."""
     from dataclasses import replace
 
     import torch
@@ -144,7 +148,11 @@ def training_roofline(steps: int = 200) -> list[dict]:
 
     out = []
     for objective in ("regression", "mip"):
-        for changes in ({}, {"hidden": 256, "depth": 4}):
+        for changes in (
+            {},
+            {"hidden": 256, "depth": 4},
+            {"hidden": 256, "depth": 4, "precision": "bf16"},
+        ):
             config = replace(TrainConfig(objective=objective), **changes)
             gen = torch.Generator().manual_seed(0)
             obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
@@ -152,11 +160,13 @@ def training_roofline(steps: int = 200) -> list[dict]:
             torch.manual_seed(0)
             net = ChunkPolicy.build_net(config)
             kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+            kw["precision"] = config.precision
             fit(objective, net, obs, act, steps=20, **kw)  # warm-up
             seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
             flop = flop_per_step(config)
             out.append({
-                "network": f"{objective} {config.hidden}x{config.depth}",
+                "network": f"{objective} {config.hidden}x{config.depth} {config.precision}",
+                "precision": config.precision,
                 "steps_per_s": steps / seconds,
                 "gflop_per_step": flop / 1e9,
                 "gflops": flop * steps / seconds / 1e9,
@@ -193,14 +203,22 @@ def main() -> None:
 
         for key, value in bench_policy(quick=args.quick).items():
             print(f"  {key:34s} {value:7.1f}")
-        peak = matmul_peak_gflops()
-        print(f"training throughput (one thread; float32 matmul peak {peak:.0f} GFLOP/s):")
-        for row in training_roofline(50 if args.quick else 200):
+        peaks = {dtype: matmul_peak_gflops(dtype=dtype) for dtype in ("fp32", "bf16")}
+        print(
+            f"training throughput (one thread; matmul peak {peaks['fp32']:.0f} GFLOP/s in "
+            f"float32, {peaks['bf16']:.0f} in bfloat16):"
+        )
+        rows = training_roofline(50 if args.quick else 200)
+        for row in rows:
             print(
-                f"  {row['network']:18s} {row['steps_per_s']:6.1f} steps/s  "
+                f"  {row['network']:23s} {row['steps_per_s']:6.1f} steps/s  "
                 f"{row['gflop_per_step']:5.2f} GFLOP/step  {row['gflops']:5.1f} GFLOP/s  "
-                f"({row['gflops'] / peak:4.0%} of peak)"
+                f"({row['gflops'] / peaks[row['precision']]:4.0%} of its peak)"
             )
+        rate = {row["network"]: row["steps_per_s"] for row in rows}
+        for objective in ("regression", "mip"):
+            ratio = rate[f"{objective} 256x4 bf16"] / rate[f"{objective} 256x4 fp32"]
+            print(f"  {objective} 256x4: bf16 autocast {ratio:.2f}x the float32 steps/s")
 
 
 if __name__ == "__main__":

@@ -1,15 +1,22 @@
 """Claim P1: on state-based Push-T, regression, flow and MIP perform about the same.
 
     python -m minipusht p1            # trains (or loads) 5 objectives x 3 seeds, evaluates each
+    python -m minipusht p1 --jobs 2 --ship --out minipusht/results   # the committed results
 
-Every policy: the default ``TrainConfig`` (keypoint observations, history 2, chunk 16, execute
-8) on the shipped deterministic demonstrations; 100 evaluation episodes from the same 100
-initial states (``data.eval_reset_seeds(0, 100)``) for every policy, so that differences come
-from the policies, not from the draw of initial states. Flow is sampled with 9 Euler steps from
-Gaussian noise (its default), the others with their defaults. Writes to ``minipusht/results/``:
+Every policy: the default ``TrainConfig`` (the training recipe of ``python -m minipusht recipe``:
+history 2, chunk 16, execute 8, see its docstring) on the shipped deterministic demonstrations;
+100 evaluation episodes from the same 100 initial states (``data.eval_reset_seeds(0, 100)``) for
+every policy, so that differences come from the policies, not from the draw of initial states.
+Flow is sampled with 9 Euler steps from Gaussian noise (its default), the others with their
+defaults. Writes to ``--out`` (``outputs/minipusht/p1`` unless told):
 ``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
 ``p1.png`` (bar chart), ``p1_filmstrip.png`` and ``p1_rollouts.gif`` (the first evaluation
-episode of each objective's seed-0 policy).
+episode of each objective's seed-0 policy). ``--ship`` copies every checkpoint (float16) into
+``minipusht/checkpoints/`` so that ``minipusht.load_policy(objective, seed)`` finds it.
+
+The paper's number for Push-T is the mean over episodes of the episode's maximum reward
+``clip(coverage / 0.95, 0, 1)`` (its evaluation code calls it success): our ``score``. Our
+``success`` (coverage > 0.95 at some step) is the stricter second column.
 """
 
 from __future__ import annotations
@@ -23,13 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from minipusht.policy import TrainConfig
-from minipusht.report import RESULTS_DIR, write_csv
+from minipusht.report import OUTPUTS_DIR, write_csv
 from minipusht.train_eval import DEFAULT_DATA, SHIPPED_DIR, evaluate, train
 
 OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
-# Appendix state-based Push-T table of the paper: (best range, average range) of success.
+# Appendix state-based Push-T table of the paper: (best range, average range) of its Push-T
+# metric, the mean max reward: our score.
 PAPER = {
     "flow": "0.91-0.98 / 0.89-0.95",
     "regression": "0.92-0.95 / 0.83-0.89",
@@ -69,7 +77,7 @@ def run(
     episodes: int = 100,
     dataset: str = DEFAULT_DATA,
     steps: int | None = None,
-    out_dir: Path = RESULTS_DIR,
+    out_dir: Path = OUTPUTS_DIR / "p1",
     ship: bool = False,
     jobs: int = 1,
     progress: bool = True,
@@ -95,9 +103,7 @@ def run(
             _report(row)
     for row in rows:
         path = Path(row["checkpoint"])
-        # Only the first seed's checkpoints ship (float16, ~0.5 MB each); the others stay in
-        # the cache and are retrained by this command if absent.
-        if ship and row["seed"] == seeds[0] and path.parent != SHIPPED_DIR:
+        if ship and path.parent != SHIPPED_DIR:
             SHIPPED_DIR.mkdir(parents=True, exist_ok=True)
             shutil.copy(path, SHIPPED_DIR / path.name)
         row["checkpoint"] = path.name
@@ -124,16 +130,16 @@ def run(
     print(f"wall time {time.perf_counter() - start:.0f} s; results in {out_dir}")
     for row in summary:
         print(
-            f"{row['objective']:20s} success {row['success_mean']:.3f} ± {row['success_std']:.3f}"
-            f"  score {row['score_mean']:.3f} ± {row['score_std']:.3f}"
+            f"{row['objective']:20s} score {row['score_mean']:.3f} ± {row['score_std']:.3f}"
+            f"  success {row['success_mean']:.3f} ± {row['success_std']:.3f}"
         )
     return rows
 
 
 def _report(row: dict) -> None:
     print(
-        f"{row['objective']:20s} seed {row['seed']}: success {row['success']:.2f} "
-        f"score {row['score']:.3f} (train {row['train_seconds']:.0f} s, "
+        f"{row['objective']:20s} seed {row['seed']}: score {row['score']:.3f} "
+        f"success {row['success']:.2f} (train {row['train_seconds']:.0f} s, "
         f"eval {row['eval_seconds']:.0f} s)",
         flush=True,
     )
@@ -156,7 +162,7 @@ def summarise(rows: list[dict]) -> list[dict]:
                 "score_mean": round(float(score.mean()), 4),
                 "score_std": round(float(score.std(ddof=ddof)), 4),
                 "train_seconds_mean": round(float(np.mean([r["train_seconds"] for r in mine])), 1),
-                "paper_success_best_avg": PAPER.get(objective, ""),
+                "paper_score_best_avg": PAPER.get(objective, ""),
             }
         )
     return out
@@ -172,8 +178,8 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
     x = np.arange(len(names))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     for ax, key, title in (
-        (axes[0], "success", "success rate"),
-        (axes[1], "score", "mean max score"),
+        (axes[0], "score", "score (the paper's metric: mean max reward)"),
+        (axes[1], "success", "success (coverage > 0.95)"),
     ):
         means = [r[f"{key}_mean"] for r in summary]
         stds = [r[f"{key}_std"] for r in summary]
@@ -183,7 +189,7 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
             ax.plot(np.full(len(values), i), values, "k.", ms=5)
         ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=8)
         ax.set_ylim(0, 1.05)
-        ax.set_title(f"Push-T (state), {title}: mean ± std over seeds, dots = seeds", fontsize=9)
+        ax.set_title(f"Push-T, {title}\nmean ± std over seeds, dots = seeds", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

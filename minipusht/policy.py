@@ -2,10 +2,14 @@
 
 The setting is Diffusion Policy's for Push-T: the policy sees the last ``n_obs = 2``
 observations (flattened), predicts a chunk of ``horizon = 16`` future actions, and the first
-``n_action = 8`` of them are executed before it is queried again. Observations are the T's 8
-corners plus the agent position (``"keypoints"``, 18 numbers, as in Diffusion Policy's
-low-dimensional Push-T), computed from the env's state; observations and actions are scaled
-to [-1, 1] per dimension with the training data's min and max.
+``n_action = 8`` of them are executed before it is queried again. Observations are computed from
+the env's state ``[agent x, y, block x, y, angle]``: by default in the block's frame (``"block"``,
+6 numbers: the agent and the goal pose as seen from the block), or the T's 8 corners plus the
+agent position (``"keypoints"``, 18 numbers, as in Diffusion Policy's low-dimensional Push-T),
+or the raw state (``"state"``). Actions are PD targets, by default in the block's frame at the
+time of the prediction (``action_frame``). Observations and actions are scaled to [-1, 1] per
+dimension with the training data's min and max. The defaults of ``TrainConfig`` are the outcome
+of the training-recipe search (``minipusht/recipe.py``; its results README section says why).
 
 Training samples: at every step ``t`` of every demonstration, obs = features of states
 ``t-1, t`` (the first is repeated at ``t = 0``) and act = actions ``t .. t+15`` (the last
@@ -32,6 +36,22 @@ ACTION_FRAMES = ("absolute", "relative", "block")
 ARCHS = ("mlp", "unet")  # toyexp.nets.ConditionalMLP, toyexp.nets.TemporalUNet
 
 
+# TrainConfig fields added after checkpoints were first shipped, with the value every older
+# checkpoint was trained with: left out of the cache key at that value (adding a field does not
+# orphan existing checkpoints), and filled in when a stored config lacks the field.
+ADDED_FIELDS = {
+    "lr_schedule": "constant",
+    "arch": "mlp",
+    "warmup": 0.0,
+    "lr_final": 0.0,
+    "ema_warmup": False,
+    "weight_decay": 0.0,
+    "grad_clip": None,
+    "time_sampling": "uniform",
+    "precision": "fp32",
+}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that determines a trained network (the checkpoint cache key hashes it).
@@ -46,26 +66,27 @@ class TrainConfig:
     objective: str = "mip"
     variant: str | None = None
     loss: str = "l2"
-    obs: str = "keypoints"
+    obs: str = "block"
     n_obs: int = 2
     horizon: int = 16
-    hidden: int = 128
-    depth: int = 3
+    hidden: int = 256
+    depth: int = 4
     cond: str = "film"
-    steps: int = 20_000
+    steps: int = 30_000
     batch_size: int = 256
     lr: float = 1e-3
-    ema: float | None = None
-    action_frame: str = "absolute"
+    ema: float | None = 0.999
+    action_frame: str = "block"
     labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
     lr_schedule: str = "constant"  # or "cosine", "linear" (toyexp.train.fit)
     arch: str = "mlp"
     warmup: float = 0.0
     lr_final: float = 0.0
-    ema_warmup: bool = False
+    ema_warmup: bool = True
     weight_decay: float = 0.0
     grad_clip: float | None = None
     time_sampling: str = "uniform"
+    precision: str = "bf16"  # or "fp32"; bf16: bfloat16 autocast in training (toyexp.train.fit)
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
@@ -91,12 +112,15 @@ class TrainConfig:
             "warmup": self.warmup,
             "lr_final": self.lr_final,
             "grad_clip": self.grad_clip,
+            "precision": self.precision,
         }
 
     @classmethod
     def from_dict(cls, values: dict) -> TrainConfig:
+        """The config a checkpoint stored; a field it predates takes its ``ADDED_FIELDS``
+        value (what it was trained with), not today's default."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in values.items() if k in names})
+        return cls(**(ADDED_FIELDS | {k: v for k, v in values.items() if k in names}))
 
 
 def features(states: np.ndarray, kind: str = "keypoints") -> np.ndarray:

@@ -27,13 +27,19 @@ from pathlib import Path
 from minipusht import report
 from minipusht.policy import TrainConfig
 
-BASE = TrainConfig()
+# The TrainConfig default before this search (the default now is the search's outcome).
+BASE = TrainConfig(obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,
+                   action_frame="absolute", ema_warmup=False, precision="fp32")  # fmt: skip
 BASE_DATA = "deterministic_s0_n1000"
 OBJECTIVES = ("regression", "flow", "mip")
 CURVE_POINTS = 4
-CURVE_POINTS_OF = {"long": 10}  # knobs measured more often than CURVE_POINTS
+CURVE_POINTS_OF = {"long": 10, "budget": 6}  # knobs measured more often than CURVE_POINTS
 EPISODES = 100
 NFES = (1, 3, 20)  # flow's read-outs beside its default 9
+# The best combination of single-knob settings found (knob "combined"), and mixed precision.
+COMBINED = {"hidden": 256, "depth": 4, "obs": "block", "action_frame": "block", "ema": 0.999,
+            "ema_warmup": True}  # fmt: skip
+BF16 = {"precision": "bf16"}
 # knob -> [(setting label, TrainConfig changes, dataset or None for BASE_DATA, objectives)]
 KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
     "base": [("128x3, 20k, batch 256, lr 1e-3", {}, None, OBJECTIVES)],
@@ -92,9 +98,20 @@ KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
         ("256x4, block-frame obs, EMA 0.999",
          {"hidden": 256, "depth": 4, "obs": "block", "ema": 0.999, "ema_warmup": True}, None,
          OBJECTIVES),
-        ("256x4, block-frame obs and actions, EMA 0.999",
-         {"hidden": 256, "depth": 4, "obs": "block", "action_frame": "block", "ema": 0.999,
-          "ema_warmup": True}, None, OBJECTIVES),
+        ("256x4, block-frame obs and actions, EMA 0.999", COMBINED, None, OBJECTIVES),
+    ],
+    # The last combination trained in bfloat16 mixed precision (~2.5x faster a step): same
+    # steps, then what the saved time buys.
+    "precision": [("combined, bf16 autocast", COMBINED | BF16, None, OBJECTIVES)],
+    "budget": [("combined, bf16, 60k steps", COMBINED | BF16 | {"steps": 60_000}, None,
+                OBJECTIVES)],
+    # One knob at a time again, now from the bf16 combination.
+    "on_combined": [
+        ("lr 3e-3", COMBINED | BF16 | {"lr": 3e-3}, None, OBJECTIVES),
+        ("384x4", COMBINED | BF16 | {"hidden": 384}, None, ("regression", "flow")),
+        ("flow t ~ logit-normal", COMBINED | BF16 | {"time_sampling": "logit_normal"}, None,
+         ("flow",)),
+        ("flow t ~ beta(1.5, 1)", COMBINED | BF16 | {"time_sampling": "beta"}, None, ("flow",)),
     ],
 }  # fmt: skip
 

@@ -26,25 +26,20 @@ from tqdm.auto import tqdm
 
 from minipusht import ENV_ID, data
 from minipusht.env import WORKSPACE, reset_state_of
-from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig, demo_steps, make_samples
+from minipusht.policy import (
+    ADDED_FIELDS,
+    ChunkPolicy,
+    Normaliser,
+    TrainConfig,
+    demo_steps,
+    make_samples,
+)
 from toyexp.train import fit
 
 ROOT = Path(__file__).resolve().parent
 SHIPPED_DIR = ROOT / "checkpoints"
 CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
 DEFAULT_DATA = "deterministic_s0_n1000"
-# TrainConfig fields added after checkpoints were first shipped: left out of the cache key at
-# their default value, so that adding a field does not orphan every existing checkpoint.
-KEY_ADDED_FIELDS = {
-    "lr_schedule": "constant",
-    "arch": "mlp",
-    "warmup": 0.0,
-    "lr_final": 0.0,
-    "ema_warmup": False,
-    "weight_decay": 0.0,
-    "grad_clip": None,
-    "time_sampling": "uniform",
-}
 
 
 def net_layout(config: TrainConfig) -> list[list]:
@@ -60,8 +55,8 @@ def net_layout(config: TrainConfig) -> list[list]:
 def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
     """16 hex digits identifying a training run."""
     values = asdict(config)
-    for name, default in KEY_ADDED_FIELDS.items():  # keeps older checkpoints' keys valid
-        if values[name] == default:
+    for name, implicit in ADDED_FIELDS.items():  # keeps older checkpoints' keys valid
+        if values[name] == implicit:
             del values[name]
     blob = json.dumps(
         {

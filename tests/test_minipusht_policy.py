@@ -1,5 +1,7 @@
 """Chunked policies: sample construction, frames, checkpoints, a tiny train + eval end to end."""
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 import torch
@@ -8,6 +10,7 @@ from minipusht import data
 from minipusht import train_eval as te
 from minipusht.env import PushTEnv
 from minipusht.policy import (
+    ADDED_FIELDS,
     ChunkPolicy,
     TrainConfig,
     chunk_indices,
@@ -36,7 +39,7 @@ def test_block_frame_round_trip():
 def test_make_samples_history_and_chunk_padding():
     states = np.arange(4 * 5, dtype=float).reshape(4, 5)
     actions = np.arange(4 * 2, dtype=float).reshape(4, 2)
-    cfg = TrainConfig(obs="state", n_obs=2, horizon=3)
+    cfg = TrainConfig(obs="state", n_obs=2, horizon=3, action_frame="absolute")
     obs, act = make_samples([(states, actions)], cfg)
     assert obs.shape == (4, 2, 5) and act.shape == (4, 3, 2)
     np.testing.assert_array_equal(obs[0], states[[0, 0]])  # first state repeated
@@ -62,6 +65,21 @@ def test_cache_key_depends_on_config_data_and_seed():
         )
         == 4
     )
+
+
+def test_a_stored_config_that_predates_a_field_gets_the_value_it_was_trained_with():
+    """A checkpoint written before ``precision`` (or ``ema_warmup``) existed was trained in
+    float32 without EMA warm-up, whatever today's defaults say; its key stays the same."""
+    stored = asdict(TrainConfig(precision="fp32", ema_warmup=False))
+    for name in ADDED_FIELDS:
+        del stored[name]
+    config = TrainConfig.from_dict(stored)
+    assert config.precision == "fp32" and config.ema_warmup is False
+    assert all(getattr(config, name) == value for name, value in ADDED_FIELDS.items())
+    assert te.cache_key(config, "abc", 0) == te.cache_key(
+        TrainConfig.from_dict(stored | {"precision": "fp32"}), "abc", 0
+    )
+    assert TrainConfig.from_dict(stored | {"precision": "bf16"}).precision == "bf16"
 
 
 def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
@@ -99,7 +117,7 @@ def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
 
 
 def test_predict_shapes_for_a_generative_objective():
-    config = TrainConfig(objective="flow", hidden=16, depth=1)
+    config = TrainConfig(objective="flow", hidden=16, depth=1, obs="keypoints")
     net = ChunkPolicy.build_net(config)
     from minipusht.policy import Normaliser
 

@@ -11,7 +11,7 @@ import torch
 import minipusht
 from minipusht import data, recipe, report
 from minipusht import train_eval as te
-from minipusht.policy import ChunkPolicy, TrainConfig
+from minipusht.policy import ADDED_FIELDS, ChunkPolicy, TrainConfig
 from toyexp import nets, objectives, train
 
 te_evaluate = te.evaluate
@@ -67,7 +67,7 @@ def test_recipe_config_round_trips_through_the_checkpoint_cache(tiny_demos, monk
     )
     # Every recipe field is part of the key: changing any one of them misses the cache.
     defaults = asdict(TrainConfig())
-    for name in (n for n in te.KEY_ADDED_FIELDS if getattr(RECIPE_CONFIG, n) != defaults[n]):
+    for name in (n for n in ADDED_FIELDS if getattr(RECIPE_CONFIG, n) != defaults[n]):
         changed = replace(RECIPE_CONFIG, **{name: defaults[name]})
         assert te.cache_key(changed, sha, 0) != meta["key"], name
     # A default-valued added field stays out of the key (older checkpoints keep their names).

@@ -621,6 +621,36 @@ def test_lr_schedules_set_every_step_size(monkeypatch):
         )
 
 
+def test_bf16_precision_runs_the_loss_in_bfloat16_and_keeps_float32_weights():
+    """precision="bf16": the network's matmuls see bfloat16 inside the loss, the weights stay
+    float32, the run is deterministic per seed and close to the float32 one."""
+    gen = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(64, 2, generator=gen), torch.randn(64, 3, generator=gen)
+
+    def run(precision):
+        torch.manual_seed(0)
+        net = nets.ConditionalMLP(2, 3, hidden=16, depth=1)
+        dtypes = []
+        net.out.register_forward_hook(lambda m, i, o: dtypes.append(o.dtype))
+        history = train.fit(
+            "flow", net, obs, act, steps=20, batch_size=16, lr=1e-3, seed=0,
+            precision=precision, progress=False,
+        )  # fmt: skip
+        return history, set(dtypes), net
+
+    h32, d32, n32 = run("fp32")
+    h16, d16, n16 = run("bf16")
+    assert d32 == {torch.float32} and d16 == {torch.bfloat16}
+    assert all(p.dtype == torch.float32 for p in n16.parameters())
+    assert h16 == run("bf16")[0]
+    assert h16 != h32
+    # bfloat16 keeps 8 mantissa bits (relative rounding 2**-8 = 0.4% per operation): the first
+    # loss, before the weights drift apart, agrees to a few per cent.
+    assert h16[0] == pytest.approx(h32[0], rel=0.05)
+    with pytest.raises(ValueError, match="valid: fp32, bf16"):
+        train.fit("flow", n16, obs, act, steps=1, batch_size=8, lr=1e-3, seed=0, precision="fp16")
+
+
 def test_bad_inputs_raise_clear_errors():
     net = nets.ConditionalMLP(2, 3, hidden=8, depth=1)
     obs, act = torch.zeros(4, 2), torch.zeros(4, 3)

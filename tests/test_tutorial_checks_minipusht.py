@@ -13,7 +13,8 @@ from tutorial.checks import minipusht as checks
 def test_chunk_samples_check():
     def reference(states, actions, n_obs, horizon):
         return make_samples(
-            [(states, actions)], TrainConfig(obs="state", n_obs=n_obs, horizon=horizon)
+            [(states, actions)],
+            TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute"),
         )
 
     checks.check_chunk_samples(reference)

@@ -11,6 +11,11 @@ Options for longer runs (all off by default): a learning-rate warm-up and decay,
 weight decay (AdamW's), gradient-norm clipping, an exponential moving average (EMA) of the
 weights with an optional warm-up, and a ``callback`` that sees the weights being trained (the
 averaged ones under EMA) every ``callback_every`` steps, for learning curves.
+
+``precision="bf16"`` runs each loss (forward, and so the backward) under bfloat16 autocast:
+matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision). On CPUs with
+bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is ~2.5x faster; the
+trained network is then used in float32. ``python -m minipusht.bench`` prints both rates.
 """
 
 import copy
@@ -24,6 +29,7 @@ from tqdm.auto import tqdm
 from . import objectives
 
 LR_SCHEDULES = ("constant", "cosine", "linear")
+PRECISIONS = ("fp32", "bf16")
 
 
 def lr_factor(step: int, steps: int, schedule: str, warmup: float, final: float) -> float:
@@ -68,6 +74,7 @@ def fit(
     warmup: float = 0.0,
     lr_final: float = 0.0,
     grad_clip: float | None = None,
+    precision: str = "fp32",
     callback: Callable[[int, torch.nn.Module], None] | None = None,
     callback_every: int = 0,
     progress: bool = True,
@@ -89,6 +96,7 @@ def fit(
         warmup: fraction of the steps spent warming the rate up linearly (0: none).
         lr_final: the decayed rate at the last step, as a fraction of ``lr``.
         grad_clip: clip the gradient's global norm to this (None: no clipping).
+        precision: ``"fp32"``, or ``"bf16"`` for bfloat16 autocast of the loss (see above).
         callback: ``callback(step, model)`` after ``step`` steps (every ``callback_every``, and
             after the last), with the averaged weights under EMA; it must not change them.
         progress: show a tqdm bar with the running loss.
@@ -109,17 +117,26 @@ def fit(
         raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: {', '.join(LR_SCHEDULES)}")
     if not 0.0 <= warmup < 1.0:
         raise ValueError(f"warmup is a fraction of the steps in [0, 1), got {warmup}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
+    autocast = torch.autocast(obs.device.type, torch.bfloat16, enabled=precision == "bf16")
     generator = torch.Generator(device=obs.device).manual_seed(seed)
+    # foreach: one kernel per operation over all parameters, bitwise equal to the per-tensor
+    # loop (PyTorch's default off GPU), a few times faster for many small tensors.
     if weight_decay:
-        optimizer = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
+        optimizer = torch.optim.AdamW(
+            net.parameters(), lr=lr, weight_decay=weight_decay, foreach=True
+        )
     else:
-        optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+        optimizer = torch.optim.Adam(net.parameters(), lr=lr, foreach=True)
     schedule = None
     if lr_schedule != "constant" or warmup > 0:
         schedule = torch.optim.lr_scheduler.LambdaLR(
             optimizer, lambda s: lr_factor(s, steps, lr_schedule, warmup, lr_final)
         )
     averaged = copy.deepcopy(net).requires_grad_(False) if ema is not None else None
+    if averaged is not None:
+        avg_params, params = list(averaged.parameters()), list(net.parameters())
     n, batch_size = obs.shape[0], min(batch_size, obs.shape[0])
     order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
     history: list[float] = []
@@ -130,7 +147,8 @@ def fit(
             order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
         idx = order[cursor : cursor + batch_size]
         cursor += batch_size
-        loss = module.loss(net, obs[idx], act[idx], generator=generator, **hparams)
+        with autocast:
+            loss = module.loss(net, obs[idx], act[idx], generator=generator, **hparams)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if grad_clip is not None:
@@ -141,8 +159,7 @@ def fit(
         if averaged is not None:
             decay = ema_decay(step, ema, ema_warmup)
             with torch.no_grad():
-                for avg, param in zip(averaged.parameters(), net.parameters(), strict=True):
-                    avg.lerp_(param, 1 - decay)
+                torch._foreach_lerp_(avg_params, params, 1 - decay)  # avg += (1-decay)(p-avg)
         history.append(loss.item())
         if progress and (step % 50 == 0 or step == steps - 1):
             bar.set_postfix(loss=f"{sum(history[-50:]) / len(history[-50:]):.4f}")

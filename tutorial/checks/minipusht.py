@@ -25,7 +25,7 @@ def check_chunk_samples(student_chunk_samples) -> None:
         got = student_chunk_samples(states, actions, n_obs, horizon)
         assert isinstance(got, tuple) and len(got) == 2, "return the pair (obs, act)"
         obs, act = (np.asarray(x) for x in got)
-        config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon)
+        config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute")
         want_obs, want_act = make_samples([(states, actions)], config)
         assert obs.shape == want_obs.shape, f"obs shape {obs.shape} != {want_obs.shape}"
         assert act.shape == want_act.shape, f"act shape {act.shape} != {want_act.shape}"
