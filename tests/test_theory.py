@@ -20,7 +20,7 @@ import sympy as sp
 from theory import lipschitz_bound as lb
 from theory import ridge_surrogate as rs
 from theory.__main__ import main
-from theory.report import FALSE_AS_PRINTED, PASS, CheckResult
+from theory.check_table import FALSE_AS_PRINTED, PASS, CheckResult
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -4,7 +4,8 @@
   does not account for manifold adherence"; claims R1, R2).
 * :mod:`theory.lipschitz_bound` -- the sqrt(1 + 1/kappa) Lipschitz bound of the flow map on
   kappa-log-concave targets (appendix "Theoretical analysis of GCP's expressivity"; claim E2).
-* :mod:`theory.report` -- the check records; :mod:`theory.plots` -- the figures.
+* :mod:`theory.check_table` -- the check records and their text table; :mod:`theory.plots` --
+  the figures.
 
 ``python -m theory --help`` runs everything and writes ``theory/results``.
 """

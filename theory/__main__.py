@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     from theory import lipschitz_bound, plots, ridge_surrogate
-    from theory.report import CheckResult, format_table
+    from theory.check_table import CheckResult, format_table
 
     def save(fig: plt.Figure, path: Path) -> None:
         fig.savefig(path, dpi=100)

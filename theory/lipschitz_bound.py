@@ -65,7 +65,7 @@ import sympy as sp
 import torch
 from tqdm.auto import tqdm
 
-from theory.report import CheckResult, info, refute, verify
+from theory.check_table import CheckResult, info, refute, verify
 
 Jacobian = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 

@@ -60,7 +60,7 @@ import numpy as np
 import sympy as sp
 from tqdm.auto import tqdm
 
-from theory.report import CheckResult, info, verify
+from theory.check_table import CheckResult, info, verify
 
 # ----------------------------------------------------------------------------------------------
 # Symbolic part: the isotropic specialization is scalar per direction.

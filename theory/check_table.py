@@ -1,4 +1,4 @@
-"""Check records shared by the two theory modules, the CLI and the tests.
+"""Check records shared by the two theory packages, the CLI and the tests, and their text table.
 
 A check either *verifies* a statement (status ``pass`` when the measured error is within its
 tolerance, ``FAIL`` otherwise) or *refutes* a printed statement with a counterexample (status
