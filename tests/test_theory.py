@@ -19,7 +19,7 @@ import sympy as sp
 
 from theory import lipschitz_bound as lb
 from theory import ridge_surrogate as rs
-from theory.__main__ import main
+from theory.__main__ import main, parse_args
 from theory.check_table import FALSE_AS_PRINTED, PASS, CheckResult
 
 REPO = Path(__file__).resolve().parents[1]
@@ -254,9 +254,26 @@ def test_bimodal_flow_map_sharper_than_its_field() -> None:
 
 
 def test_cli_ridge_part_writes_results(tmp_path: Path) -> None:
-    assert main(["--quick", "--part", "ridge", "--out", str(tmp_path), "--no-progress"]) == 0
+    argv = ["--quick", "--part", "ridge", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 0
     for name in ("checks.csv", "ridge_monte_carlo.csv", "ridge_shrink_factor.png"):
         assert (tmp_path / "quick" / name).stat().st_size > 0
+    # run.txt records how the results beside it were made.
+    run = (tmp_path / "quick" / "run.txt").read_text().splitlines()
+    assert run[0] == "command: python -m theory " + " ".join(argv)
+    assert run[1] == "seed: 0"
+    assert run[2].startswith("git commit: ") and run[3].startswith("wall time: ")
+
+
+def test_cli_default_run_cannot_write_committed_results() -> None:
+    # The committed theory/results change only through an explicit --out theory/results; a
+    # default run (full or --quick) writes below the untracked outputs/.
+    committed = (REPO / "theory" / "results").resolve()
+    for argv in ([], ["--quick"], ["--part", "lipschitz"]):
+        out = parse_args(argv).out
+        assert out.parts[0] == "outputs", out
+        assert not (REPO / out).resolve().is_relative_to(committed), out
+    assert "outputs/" in (REPO / ".gitignore").read_text().split()
 
 
 def test_cli_rejects_bad_part() -> None:

@@ -7,5 +7,6 @@
 * :mod:`theory.check_table` -- the check records and their text table; :mod:`theory.plots` --
   the figures.
 
-``python -m theory --help`` runs everything and writes ``theory/results``.
+``python -m theory`` runs everything and writes to ``outputs/theory/`` (``--help``); the committed
+results in ``theory/results/`` are regenerated with ``--out theory/results``.
 """

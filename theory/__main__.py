@@ -1,5 +1,9 @@
 """``python -m theory``: run every check of claims E2, R1, R2, print the table, write CSVs and PNGs.
 
+Results go to ``outputs/theory/`` (not tracked) unless ``--out`` says otherwise; the committed
+results in ``theory/results/`` change only through an explicit ``--out theory/results``. Every run
+writes ``run.txt`` beside its results: the command, the seed, the git commit and the wall time.
+
 Exit code 0 when every check of a correct (or corrected) statement passes, 1 otherwise. Rows with
 status "false as printed" are statements of the paper shown false by a counterexample; they are
 findings, not failures.
@@ -9,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import shlex
+import subprocess
 import sys
 import time
 from dataclasses import asdict, is_dataclass
@@ -17,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 PARTS = ("all", "ridge", "lipschitz")
+REPO = Path(__file__).resolve().parents[1]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -32,8 +39,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path("theory/results"),
-        help="output directory (default: %(default)s)",
+        default=Path("outputs/theory"),
+        help="output directory (default: %(default)s; the committed results: theory/results)",
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)"
@@ -68,7 +75,38 @@ def write_columns(path: Path, columns: dict[str, np.ndarray]) -> None:
         writer.writerows(zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True))
 
 
+def git_commit() -> str:
+    """HEAD of the checkout this package runs from, marked when the working tree has changes."""
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    return f"{sha} (uncommitted changes)" if dirty else sha
+
+
+def write_run_txt(out: Path, argv: list[str], seed: int, wall_s: float, summary: str) -> None:
+    """``run.txt``: how the results beside it were made."""
+    lines = [
+        f"command: {shlex.join(['python', '-m', 'theory', *argv])}",
+        f"seed: {seed}",
+        f"git commit: {git_commit()}",
+        f"wall time: {wall_s:.0f} s",
+        summary,
+    ]
+    (out / "run.txt").write_text("\n".join(lines) + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
+    wall_start = time.perf_counter()
     args = parse_args(argv)
     # Heavy imports after argument parsing, so that --help and bad input answer at once.
     import matplotlib
@@ -131,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     print(format_table(results))
     n_fail = sum(r.failed for r in results)
     n_false = sum(r.status == "false as printed" for r in results)
+    summary = f"{len(results)} checks: {n_fail} failed, {n_false} printed statements shown false"
+    argv_used = sys.argv[1:] if argv is None else argv
+    write_run_txt(args.out, argv_used, args.seed, time.perf_counter() - wall_start, summary)
     print(
         f"\n{len(results)} checks in {elapsed:.0f} s: {n_fail} failed, {n_false} printed "
         f"statements shown false (counterexamples in the detail column of the checks CSV)."
