@@ -18,6 +18,8 @@ import torch
 
 from theory.lipschitz_bound.numerics import Jacobian
 
+ArrayOrTensor = np.ndarray | float | torch.Tensor
+
 
 @dataclass(frozen=True)
 class MixtureTarget:
@@ -37,14 +39,16 @@ class MixtureTarget:
     def kappa(self) -> float:
         return (self.sigma**2 - self.m**2) / self.sigma**4
 
-    def weight(self, o):
+    def weight(self, o: ArrayOrTensor) -> ArrayOrTensor:
+        """w(o) = sigmoid(beta o), elementwise (torch in, torch out)."""
         return (
             torch.sigmoid(self.beta * o)
             if isinstance(o, torch.Tensor)
             else scipy.special.expit(self.beta * o)
         )
 
-    def mean(self, o):
+    def mean(self, o: ArrayOrTensor) -> ArrayOrTensor:
+        """mu(o) = gamma sin(o), elementwise (torch in, torch out)."""
         return self.gamma * (torch.sin(o) if isinstance(o, torch.Tensor) else np.sin(o))
 
     def field_torch(self, x: torch.Tensor, o: torch.Tensor, t: float) -> torch.Tensor:
@@ -77,7 +81,9 @@ class MixtureTarget:
 
         return jac
 
-    def cdf_parts(self, a: np.ndarray, o: np.ndarray, t: np.ndarray | float):
+    def cdf_parts(
+        self, a: np.ndarray, o: np.ndarray, t: np.ndarray | float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """F_t(a|o), p_t(a|o) and dF_t/do of I_t's marginal (broadcast over a, o, t)."""
         s_root = np.sqrt((1 - t) ** 2 + t**2 * self.sigma**2)
         w = self.weight(o)
