@@ -32,7 +32,6 @@ from theory.lipschitz_bound.gaussian import (
 )
 from theory.lipschitz_bound.grid import DEFAULT, LipschitzConfig, gaussian_grid
 from theory.lipschitz_bound.mixture_checks import bimodal_study, mixture_checks
-from theory.lipschitz_bound.numerics import ERROR_OVER_TOL, NORMS
 from theory.lipschitz_bound.theorem import (
     holder_grid_check,
     scalar_tightness,
@@ -134,149 +133,12 @@ def gaussian_grid_checks(
     """ODEs, lemmas and the theorem on every Gaussian family and kappa of the grid.
 
     Integrates the grid once (:func:`~theory.lipschitz_bound.grid.gaussian_grid`), then one row
-    per statement from the figures of :mod:`~theory.lipschitz_bound.lemmas` and
-    :mod:`~theory.lipschitz_bound.theorem`. Returns the rows, the tightness rows and the
-    contractivity curves.
+    per statement (:func:`~theory.lipschitz_bound.lemmas.lemma_rows`,
+    :func:`~theory.lipschitz_bound.theorem.theorem_rows`). Returns the rows, the tightness rows
+    and the contractivity curves.
     """
     grid = gaussian_grid(targets, cfg, rng, progress)
-    desc = grid.description
-    avg = lemmas.avg_velocity_violations(grid)
-    thm = theorem.theorem_excess(grid, NORMS)
-    results = [
-        verify(
-            "E2",
-            "flow map: RK4 vs exact",
-            "Phi_{0,t} = t mu + S_t^{1/2} z",
-            ERROR_OVER_TOL,
-            lemmas.flow_map_error(grid),
-            1.0,
-            desc,
-        ),
-        verify(
-            "E2",
-            "Lemma (sensitivity ODE)",
-            "dM/dt = A_t M_t + E_t, M_0 = 0",
-            ERROR_OVER_TOL,
-            lemmas.sensitivity_ode_error(grid),
-            1.0,
-            desc,
-        ),
-        verify(
-            "E2",
-            "Lambda_{s,t} = d/dx Phi_{s,t}",
-            "dLambda/dt = A_t Lambda, Lambda_{s,s} = I gives d/dx Phi_{s,t}",
-            ERROR_OVER_TOL,
-            lemmas.lambda_jacobian_error(grid),
-            1.0,
-            "every start/record pair s <= t",
-        ),
-        verify(
-            "E2",
-            "Lemma M_t = int Lambda_{s,t} E_s ds",
-            "M_t = int_0^t Lambda_{s,t} E_s ds",
-            ERROR_OVER_TOL,
-            lemmas.representation_error(grid),
-            1.0,
-            "recorded t > 0",
-        ),
-        verify(
-            "E2",
-            "lemma: Lambda bound (printed)",
-            "||Lambda_{s,t}||_op <= exp(int_s^t ||A||_op)",
-            "max(||Lambda|| - exp(int||A||) - tol)",
-            lemmas.lambda_bound_excess(grid),
-            0.0,  # tol: Richardson estimates of the RK4 Lambda and of the Simpson integral
-            "true but loose",
-        ),
-        verify(
-            "E2",
-            "thm:Max Daniel (contractivity)",
-            "d/dx b*_t <= f(kappa, t) I",
-            "max(lambda_max(A_t) - f)",
-            lemmas.contractivity_excess(grid),
-            1e-12,  # eigenvalues of an explicit symmetric matrix: round-off only
-            desc,
-        ),
-        verify(
-            "E2",
-            "contractivity is an equality (Gaussian)",
-            "lambda_max(A_t) = f(kappa, t), kappa = 1/lambda_max(Sigma)",
-            "max |lambda_max(A_t) - f|",
-            lemmas.contractivity_gap(grid),
-            1e-12,
-        ),
-        refute(
-            "E2",
-            "lemma:avg velocity bound, step ||A_t||_op <= f",
-            "d/dx b* <= f I implies ||d/dx b*||_op <= f",
-            "max(||A_t||_op - f)",
-            lemmas.avg_velocity_step_violation(grid),
-            1e-9,
-            "t = 0: A_0 = -I for every target, so ||A_0||_op = 1 > f(kappa, 0) = -1",
-        ),
-        refute(
-            "E2",
-            "lemma:avg velocity bound (printed)",
-            "int_s^t ||A||_op <= log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
-            "max(violation - tol)",
-            avg.worst.value,
-            0.0,  # tol (inside the value): Richardson estimate of the Simpson integral
-            f"violated at {avg.n_violated} of {avg.n_points} (s<t, kappa, z) points; "
-            f"worst at {avg.worst.where}",
-        ),
-        verify(
-            "E2",
-            "corrected lemma (log norm)",
-            "int_s^t mu_2(A) <= log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
-            "max(LHS - RHS - tol)",
-            lemmas.corrected_lemma_excess(grid),
-            0.0,  # tol: Richardson estimate of the Simpson integral (an equality for Gaussians)
-            "equality for Gaussian targets",
-        ),
-        verify(
-            "E2",
-            "corrected Lambda bound",
-            "||Lambda_{s,t}||_op <= sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
-            "max(||Lambda|| - weight - tol)",
-            lemmas.corrected_lambda_excess(grid),
-            0.0,  # tol: Richardson estimate of the RK4 error of Lambda (an equality here)
-            "equality for Gaussian targets",
-        ),
-        verify(
-            "E2",
-            "thm:lipschitz, every t (op, fro)",
-            "||M_t|| <= int_0^t weight(s,t) ||E_s|| ds",
-            "max(1 - bound/true - tol)",
-            thm.value,
-            0.0,
-            f"{desc}; tightest: {thm.where}",
-        ),
-        verify(
-            "E2",
-            "thm:lipschitz is tight (constant isotropic Sigma)",
-            "||M_t|| = int_0^t weight(s,t) ||E_s|| ds",
-            "max(|ratio - 1| - tol)",
-            theorem.theorem_tightness_gap(grid),
-            0.0,
-            "scalar and isotropic vector Gaussians with constant covariance",
-        ),
-        verify(
-            "E2",
-            "eq:holder (t = 1 form)",
-            "||M_1|| <= sqrt(1 + 1/k) int_0^1 ||E_s|| ds",
-            "max(1 - bound/true)",
-            theorem.holder_excess(grid, NORMS),
-            0.0,
-        ),
-        verify(
-            "E2",
-            "thm:informal",
-            "||d/do Phi|| <= L sqrt(1 + 1/k), L = max_s ||E_s|| on the trajectory",
-            "max(1 - bound/true)",
-            theorem.informal_excess(grid, NORMS),
-            0.0,
-        ),
-    ]
+    results = lemmas.lemma_rows(grid) + theorem.theorem_rows(grid)
     return results, tightness_rows(grid), lemmas.contractivity_curves(grid)
 
 

@@ -15,8 +15,8 @@ Paper appendix ``app:theory``, subsection "Supporting lemmas", in the order of t
   logarithmic norm mu_2(A) = lambda_max((A + A^T)/2), and ||Lambda_{s,t}||_op <= weight.
 
 Each function reads the precomputed :class:`~theory.lipschitz_bound.grid.Grid` of Gaussian runs
-and returns the figure its row of the table compares with a tolerance (the rows themselves are
-put together in :func:`~theory.lipschitz_bound.checks.gaussian_grid_checks`). Numeric
+and returns the figure its row of the table compares with a tolerance; :func:`lemma_rows` turns
+the figures into the rows, with the statement, metric and tolerance of each. Numeric
 tolerances are Richardson estimates of the RK4 and Simpson errors (from the runs with N and N/2
 steps) plus round-off; inequalities are measured as max(LHS - RHS - tol), which is <= 0 iff the
 statement holds on the grid.
@@ -29,8 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from theory.check_table import CheckResult, refute, verify
 from theory.lipschitz_bound.grid import GaussianGrid, GaussianRun, LambdaRecord, Worst
 from theory.lipschitz_bound.numerics import (
+    ERROR_OVER_TOL,
     error_over_tol,
     flow_error,
     richardson_tol,
@@ -183,3 +185,110 @@ def contractivity_curves(grid: GaussianGrid) -> dict[str, np.ndarray]:
                 "f": run.f,
             }
     return {}
+
+
+def lemma_rows(grid: GaussianGrid) -> list[CheckResult]:
+    """One row per supporting lemma (and the flow map they rest on), in the order of the table."""
+    desc = grid.description
+    avg = avg_velocity_violations(grid)
+    return [
+        verify(
+            "E2",
+            "flow map: RK4 vs exact",
+            "Phi_{0,t} = t mu + S_t^{1/2} z",
+            ERROR_OVER_TOL,
+            flow_map_error(grid),
+            1.0,
+            desc,
+        ),
+        verify(
+            "E2",
+            "Lemma (sensitivity ODE)",
+            "dM/dt = A_t M_t + E_t, M_0 = 0",
+            ERROR_OVER_TOL,
+            sensitivity_ode_error(grid),
+            1.0,
+            desc,
+        ),
+        verify(
+            "E2",
+            "Lambda_{s,t} = d/dx Phi_{s,t}",
+            "dLambda/dt = A_t Lambda, Lambda_{s,s} = I gives d/dx Phi_{s,t}",
+            ERROR_OVER_TOL,
+            lambda_jacobian_error(grid),
+            1.0,
+            "every start/record pair s <= t",
+        ),
+        verify(
+            "E2",
+            "Lemma M_t = int Lambda_{s,t} E_s ds",
+            "M_t = int_0^t Lambda_{s,t} E_s ds",
+            ERROR_OVER_TOL,
+            representation_error(grid),
+            1.0,
+            "recorded t > 0",
+        ),
+        verify(
+            "E2",
+            "lemma: Lambda bound (printed)",
+            "||Lambda_{s,t}||_op <= exp(int_s^t ||A||_op)",
+            "max(||Lambda|| - exp(int||A||) - tol)",
+            lambda_bound_excess(grid),
+            0.0,  # tol: Richardson estimates of the RK4 Lambda and of the Simpson integral
+            "true but loose",
+        ),
+        verify(
+            "E2",
+            "thm:Max Daniel (contractivity)",
+            "d/dx b*_t <= f(kappa, t) I",
+            "max(lambda_max(A_t) - f)",
+            contractivity_excess(grid),
+            1e-12,  # eigenvalues of an explicit symmetric matrix: round-off only
+            desc,
+        ),
+        verify(
+            "E2",
+            "contractivity is an equality (Gaussian)",
+            "lambda_max(A_t) = f(kappa, t), kappa = 1/lambda_max(Sigma)",
+            "max |lambda_max(A_t) - f|",
+            contractivity_gap(grid),
+            1e-12,
+        ),
+        refute(
+            "E2",
+            "lemma:avg velocity bound, step ||A_t||_op <= f",
+            "d/dx b* <= f I implies ||d/dx b*||_op <= f",
+            "max(||A_t||_op - f)",
+            avg_velocity_step_violation(grid),
+            1e-9,
+            "t = 0: A_0 = -I for every target, so ||A_0||_op = 1 > f(kappa, 0) = -1",
+        ),
+        refute(
+            "E2",
+            "lemma:avg velocity bound (printed)",
+            "int_s^t ||A||_op <= log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
+            "max(violation - tol)",
+            avg.worst.value,
+            0.0,  # tol (inside the value): Richardson estimate of the Simpson integral
+            f"violated at {avg.n_violated} of {avg.n_points} (s<t, kappa, z) points; "
+            f"worst at {avg.worst.where}",
+        ),
+        verify(
+            "E2",
+            "corrected lemma (log norm)",
+            "int_s^t mu_2(A) <= log sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
+            "max(LHS - RHS - tol)",
+            corrected_lemma_excess(grid),
+            0.0,  # tol: Richardson estimate of the Simpson integral (an equality for Gaussians)
+            "equality for Gaussian targets",
+        ),
+        verify(
+            "E2",
+            "corrected Lambda bound",
+            "||Lambda_{s,t}||_op <= sqrt((k(1-t)^2+t^2)/(k(1-s)^2+s^2))",
+            "max(||Lambda|| - weight - tol)",
+            corrected_lambda_excess(grid),
+            0.0,  # tol: Richardson estimate of the RK4 error of Lambda (an equality here)
+            "equality for Gaussian targets",
+        ),
+    ]

@@ -12,11 +12,11 @@ Paper appendix ``app:theory``:
   trajectory (:func:`informal_excess`).
 
 Each figure reads a precomputed :class:`~theory.lipschitz_bound.grid.Grid` (of Gaussian runs, or
-of mixture runs for the functions that take ``norms``); the rows are put together in
-:func:`~theory.lipschitz_bound.checks.gaussian_grid_checks` and
-:func:`~theory.lipschitz_bound.mixture_checks.mixture_checks`. How tight each bound is:
-:func:`tightness_rows` (per family, kappa and z), :func:`scalar_tightness` (a scalar Gaussian by
-adaptive quadrature, any kappa) and :func:`tightness_summary` (the info rows).
+of mixture runs for the functions that take ``norms``); :func:`theorem_rows` turns them into the
+Gaussian rows, :func:`~theory.lipschitz_bound.mixture_checks.mixture_checks` into the mixture
+rows. How tight each bound is: :func:`tightness_rows` (per family, kappa and z),
+:func:`scalar_tightness` (a scalar Gaussian by adaptive quadrature, any kappa) and
+:func:`tightness_summary` (the info rows).
 """
 
 from __future__ import annotations
@@ -92,6 +92,47 @@ def holder_excess(grid: Grid, norms: tuple[str, ...]) -> float:
 def informal_excess(grid: Grid, norms: tuple[str, ...]) -> float:
     """``thm:informal`` with L = max_s ||E_s|| on the trajectory: the largest 1 - bound/true."""
     return _t1_form_excess(grid, norms, 2)
+
+
+def theorem_rows(grid: GaussianGrid) -> list[CheckResult]:
+    """The rows of ``thm:lipschitz``, its equality case, ``eq:holder`` and ``thm:informal``."""
+    thm = theorem_excess(grid, NORMS)
+    return [
+        verify(
+            "E2",
+            "thm:lipschitz, every t (op, fro)",
+            "||M_t|| <= int_0^t weight(s,t) ||E_s|| ds",
+            "max(1 - bound/true - tol)",
+            thm.value,
+            0.0,
+            f"{grid.description}; tightest: {thm.where}",
+        ),
+        verify(
+            "E2",
+            "thm:lipschitz is tight (constant isotropic Sigma)",
+            "||M_t|| = int_0^t weight(s,t) ||E_s|| ds",
+            "max(|ratio - 1| - tol)",
+            theorem_tightness_gap(grid),
+            0.0,
+            "scalar and isotropic vector Gaussians with constant covariance",
+        ),
+        verify(
+            "E2",
+            "eq:holder (t = 1 form)",
+            "||M_1|| <= sqrt(1 + 1/k) int_0^1 ||E_s|| ds",
+            "max(1 - bound/true)",
+            holder_excess(grid, NORMS),
+            0.0,
+        ),
+        verify(
+            "E2",
+            "thm:informal",
+            "||d/do Phi|| <= L sqrt(1 + 1/k), L = max_s ||E_s|| on the trajectory",
+            "max(1 - bound/true)",
+            informal_excess(grid, NORMS),
+            0.0,
+        ),
+    ]
 
 
 def tightness_rows(grid: GaussianGrid) -> list[dict[str, object]]:
