@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import tasks
+from . import records, tasks
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -40,7 +40,6 @@ from .runner import (
     task_configs,
     task_data,
     warm_up,
-    write_csv,
 )
 
 DESCRIPTION = """\
@@ -295,8 +294,8 @@ def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]
         say("\ntraining time in s, end to end (CTM, LMD: their teacher flow's included)")
         say(table([r for r in summary if "train_s_mean" in r], ("train_s",), show))
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(args.out / f"{prefix}_runs.csv", rows)
-    write_csv(args.out / f"{prefix}_summary.csv", summary)
+    records.write_csv(args.out / f"{prefix}_runs.csv", rows, ".6g")
+    records.write_csv(args.out / f"{prefix}_summary.csv", summary, ".6g")
 
     import matplotlib
 
@@ -353,7 +352,7 @@ def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]
             pairs = summarize(sorted(pair_rows, key=lambda r: (r["cond"], r["loss"], r["steps"])))
             say("\ncurve distance relative to error vs truth (<< 1: the same curve)")
             say(table(pairs, ("rel_high", "rel_smooth", "rel_all"), show))
-            write_csv(args.out / f"{prefix}_pairs.csv", pairs)
+            records.write_csv(args.out / f"{prefix}_pairs.csv", pairs, ".6g")
     return printed, summary
 
 
@@ -378,16 +377,17 @@ def main(argv=None) -> None:
         printed += lines
         s1 += shortcut_rows(task, config, summary) if args.shortcuts else []
     if s1:
-        write_csv(args.out / "shortcuts.csv", s1)
+        records.write_csv(args.out / "shortcuts.csv", s1, ".6g")
     wall = time.perf_counter() - start
     # A distilled row's train_s includes its teacher's, trained once and counted once here.
     train_s = sum(r["rows"][0]["train_s"] - r["rows"][0].get("teacher_s", 0.0) for r in results)
-    command = shlex.join(["python", "-m", "toyexp", *(sys.argv[1:] if argv is None else argv)])
-    summary = (
-        f"{command}\n{len(jobs)} networks trained in {train_s:.0f} s of worker time; "
+    command = ["python", "-m", "toyexp", *(sys.argv[1:] if argv is None else argv)]
+    timing = (
+        f"{len(jobs)} networks trained in {train_s:.0f} s of worker time; "
         f"total wall time {wall:.0f} s ({wall / 60:.1f} min) with {args.workers} worker(s)"
     )
-    (args.out / "run.txt").write_text(summary + "\n")
+    summary = f"{shlex.join(command)}\n{timing}"
+    records.write_run_txt(args.out, command, timing)
     (args.out / "tables.txt").write_text("\n".join([*printed, "", summary]) + "\n")
     print(f"\nwrote {args.out}/\n{summary}")
 

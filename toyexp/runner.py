@@ -34,7 +34,6 @@ Flow-map objectives (``OBS_EXTRA``) get a network with that many more observatio
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
 """
 
-import csv
 import math
 import re
 import statistics
@@ -402,18 +401,6 @@ def table(summary: list[dict], metrics, show: tuple[str, ...]) -> str:
         for line in [head, *lines]
     ]
     return "\n".join([render[0], "-" * len(render[0]), *render[1:]])
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    """Write dict rows (union of keys, first-seen order); floats with 6 significant digits."""
-    keys: list[str] = []
-    for row in rows:
-        keys += [k for k in row if k not in keys]
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=keys)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
 
 
 def plot_steps(summary: list[dict], metrics, title: str, path: Path):

@@ -1,0 +1,81 @@
+"""Result files every experiment command writes: CSV tables and the ``run.txt`` record.
+
+Shared by ``python -m toyexp`` and the ``python -m minipusht`` studies, so that a results
+folder reads the same whichever command wrote it.
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import shlex
+import subprocess
+from collections.abc import Callable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def write_csv(path: Path, rows: list[dict], float_format: str | None = None) -> None:
+    """Dict rows to ``path`` (header: the union of keys, in first-seen order), written whole
+    and then renamed (never half a file); floats as ``format(v, float_format)`` when given
+    (e.g. ``".6g"``), else as Python prints them."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    partial = path.with_name(path.name + ".tmp")
+    with open(partial, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=names)
+        writer.writeheader()
+        for row in rows:
+            if float_format is not None:
+                row = {k: format(v, float_format) if isinstance(v, float) else v
+                       for k, v in row.items()}  # fmt: skip
+            writer.writerow(row)
+    partial.replace(path)
+
+
+def read_csv(path: Path) -> list[dict]:
+    """The rows of a CSV file as dicts of strings."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def rewrite_csv(path: Path, change: Callable[[list[dict]], list[dict]]) -> list[dict]:
+    """Replace the rows of the CSV at ``path`` (none if it does not exist) by ``change(rows)``
+    under an exclusive lock on ``<path>.lock``, so that processes sharing one file take turns;
+    the file is left as it is when nothing changed. Returns the new rows."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = read_csv(path) if path.exists() else []
+        new = change(rows)
+        if new != rows:
+            write_csv(path, new)
+    return new
+
+
+def git_commit() -> str:
+    """The checkout's commit, marked when tracked files have uncommitted changes."""
+
+    def git(*args: str) -> str:
+        done = subprocess.run(
+            ["git", *args], cwd=REPO, capture_output=True, text=True, check=True, timeout=30
+        )
+        return done.stdout.strip()
+
+    try:
+        sha, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (no git checkout)"
+    return sha + (" with uncommitted changes" if dirty else "")
+
+
+def write_run_txt(out_dir: Path, argv: list[str], *lines: str, name: str = "run.txt") -> Path:
+    """``out_dir/name``: the command line ``argv``, the git commit, then ``lines`` (seeds,
+    wall time, ...), one per line. Returns the path."""
+    path = Path(out_dir) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join([shlex.join(argv), f"git commit {git_commit()}", *lines]) + "\n")
+    return path
