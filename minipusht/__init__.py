@@ -1,5 +1,9 @@
 """minipusht: a pymunk Push-T environment, a scripted expert, demonstrations, closed-loop studies.
 
+The environment is at the top (``env``, ``expert``, ``data`` and the shipped ``data/``); the
+policy library in ``policies/``; one module per study command in ``studies/``; ``report``
+(result tables and figures) and ``bench`` (speed figures) beside them.
+
 Importing the package registers the gymnasium id ``minipusht/PushT-v0`` (300-step time limit).
 The policy API (imported on first use, so that the environment alone does not load torch):
 
@@ -22,8 +26,12 @@ __all__ = ["ENV_ID", "PushTEnv", "evaluate", "load_policy"]
 
 
 def __getattr__(name: str):
-    if name in ("evaluate", "load_policy"):
-        from minipusht import train_eval
+    if name == "evaluate":
+        from minipusht.policies.evaluation import evaluate
 
-        return getattr(train_eval, name)
+        return evaluate
+    if name == "load_policy":
+        from minipusht.policies.training import load_policy
+
+        return load_policy
     raise AttributeError(f"module 'minipusht' has no attribute {name!r}")

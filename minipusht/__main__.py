@@ -1,6 +1,7 @@
 """Command line: ``python -m minipusht --help`` lists the commands: data and policies
-(``collect``, ``expert``, ``train``, ``eval``, ``zoo``) and one command per study
-(``p1``, ``lipschitz``, ``mean_action``, ... ``precision``)."""
+(``collect``, ``expert``, ``train``, ``eval``, ``zoo``) and one command per study, built from
+the one list of studies ``minipusht.studies.NAMES`` (``p1``, ``recipe``, ``lipschitz``, ...
+``precision``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from minipusht import studies
 from minipusht.expert import STYLES
 
 
@@ -49,7 +51,7 @@ def _threads(args: argparse.Namespace) -> None:
 
 
 def _train_config(args: argparse.Namespace):
-    from minipusht.policy import TrainConfig
+    from minipusht.policies.chunk import TrainConfig
     from toyexp import objectives
 
     objective = args.objective or TrainConfig.objective
@@ -71,7 +73,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     config ``load_policy`` can name can be trained from the command line."""
     from dataclasses import fields
 
-    from minipusht.policy import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
+    from minipusht.policies.chunk import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
     from toyexp.objectives import OBJECTIVES
     from toyexp.objectives.flow import TIME_SAMPLINGS
     from toyexp.train import LR_SCHEDULES, PRECISIONS
@@ -127,7 +129,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
-    from minipusht.train_eval import train
+    from minipusht.policies.training import train
 
     _threads(args)
     config = _train_config(args)
@@ -141,8 +143,9 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _eval(args: argparse.Namespace) -> None:
-    from minipusht.p1 import rollout_gif
-    from minipusht.train_eval import evaluate, load_checkpoint
+    from minipusht.policies.evaluation import evaluate
+    from minipusht.policies.render import rollout_gif
+    from minipusht.policies.training import load_checkpoint
 
     _threads(args)
     policy, meta = load_checkpoint(args.checkpoint)
@@ -165,88 +168,43 @@ def _eval(args: argparse.Namespace) -> None:
         rollout_gif({str(i): f for i, f in enumerate(result["frames"])}, Path(args.gif))
         print(f"wrote {args.gif}")
     if args.open_loop:
-        from minipusht.train_eval import open_loop_error
+        from minipusht.policies.evaluation import open_loop_error
 
         err = open_loop_error(policy, args.data, seed=args.seed, nfe=args.nfe, noise=args.noise)
         picks = ", ".join(f"{k}: {err[k]:.1f}" for k in sorted({0, 3, 7, len(err) - 1}))
         print(f"open-loop error on 4000 demonstration steps, px by chunk index: {picks}")
 
 
-def _p1(args: argparse.Namespace) -> None:
-    from minipusht import report
-    from minipusht.p1 import run
-
-    _threads(args)
-    run(
-        seeds=tuple(args.seeds),
-        episodes=args.episodes,
-        dataset=args.data,
-        steps=args.steps,
-        ship=args.ship,
-        jobs=args.jobs,
-        progress=not args.quiet,
-        out_dir=Path(args.out) if args.out else report.OUTPUTS_DIR / "p1",
-    )
-
-
-# Study name -> (module, function, claim IDs and a one-line summary).
-STUDIES = {
-    "lipschitz": ("lipschitz", "run", "E3: policy Lipschitz constants at critical states"),
-    "mean_action": ("multimodality", "mean_action", "M1: flow at z = 0, z ~ N, mean over 64 z"),
-    "deterministic": ("multimodality", "deterministic", "M2: z = 0 relabelling; data styles"),
-    "clusters": ("multimodality", "clusters", "M3: flow samples and MC Q at critical states"),
-    "diversity": ("multimodality", "diversity", "D1: which way rollouts go around the T"),
-    "off_manifold": ("manifold", "off_manifold", "A1/A2: off-manifold norm, validation MSE"),
-    "stabilise": ("manifold", "stabilise", "A4: perturbed first pass, RR vs MIP vs TSD"),
-    "nfe": ("nfe", "run", "C2/A2/P2: function evaluations"),
-    "variants": ("ablations", "variants", "C1/C3: TSD, MIP variants, RR, SF"),
-    "loss": ("ablations", "loss", "C4: L1 vs L2"),
-    "knn": ("ablations", "knn", "P3: VINN-style nearest-neighbour policy"),
-    "chunk": ("ablations", "chunk", "P4: chunk length 1, 8, 16, 32"),
-    "quality": ("ablations", "quality", "P5: dataset quality (four expert styles)"),
-    "precision": ("ablations", "precision", "C1/C2 at a high-precision success threshold"),
-}
-
-
 def _study(args: argparse.Namespace) -> None:
-    import importlib
-
+    """Run one study: its ``cli`` hook if it has one, else its ``run``."""
     _threads(args)
-    module, function, _ = STUDIES[args.command]
-    run = getattr(importlib.import_module(f"minipusht.{module}"), function)
+    module = studies.get(args.command)
     start = time.perf_counter()
-    run(seeds=tuple(args.seeds), jobs=args.jobs, episodes=args.episodes, progress=not args.quiet)
+    if hasattr(module, "cli"):
+        module.cli(args)
+    else:
+        module.run(
+            seeds=tuple(args.seeds),
+            jobs=args.jobs,
+            episodes=args.episodes,
+            out_dir=args.out,
+            progress=not args.quiet,
+        )
     print(f"{args.command}: {time.perf_counter() - start:.0f} s")
 
 
-def _recipe(args: argparse.Namespace) -> None:
-    from minipusht import recipe, report
-
-    if args.table:
-        path = Path(args.out or report.OUTPUTS_DIR / "recipe") / "recipe_runs.csv"
-        if not path.exists():
-            raise FileNotFoundError(f"no recipe results at {path}")
-        print(recipe.table(report.read_csv(path)))
-        return
-    start = time.perf_counter()
-    recipe.run(
-        args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out, args.settings
-    )
-    print(f"recipe: {time.perf_counter() - start:.0f} s")
-
-
 def _zoo(args: argparse.Namespace) -> None:
-    from minipusht import zoo
+    from minipusht.policies import zoo
 
-    studies = args.study or list(zoo.STUDIES)
-    entries = list(dict.fromkeys(e for s in studies for e in zoo.needs(s, tuple(args.seeds))))
+    names = args.study or studies.with_zoo()
+    entries = list(dict.fromkeys(e for s in names for e in studies.needs(s, tuple(args.seeds))))
     if args.list:
         for e in entries:
             print(f"{'cached ' if zoo.is_cached(e) else 'missing'}  {e.label}")
         return
     _threads(args)
     zoo.prepare(entries, args.jobs, progress=not args.quiet)
-    print(f"all {len(entries)} policies of {', '.join(studies)} are trained")
+    print(f"all {len(entries)} policies of {', '.join(names)} are trained")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -255,7 +213,47 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def main(argv: list[str] | None = None) -> None:
+def _add_study(sub, name: str) -> None:
+    """The subcommand of study ``name``: every study's options, then its own."""
+    import inspect
+
+    module = studies.get(name)
+    summary = studies.help_line(module)
+    p = sub.add_parser(
+        name,
+        help=summary,
+        description=getattr(module, "DESCRIPTION", None)
+        or f"{summary}. Trains missing policies through the zoo, evaluates, and writes "
+        f"{name}*.csv, {name}*.png and {name}_run.txt to --out (default outputs/minipusht/{name}; "
+        "the committed results: --out minipusht/results).",
+    )
+    p.add_argument(
+        "--out", default=None, help=f"results folder (default: outputs/minipusht/{name})"
+    )
+    p.add_argument(
+        "--seeds", type=int, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
+        help="training seeds (seed 0's policies ship)",
+    )  # fmt: skip
+    p.add_argument(
+        "--jobs", type=int, default=getattr(module, "JOBS", 2),
+        help="policies trained at once (processes; 2 cores)",
+    )  # fmt: skip
+    if "episodes" in inspect.signature(module.run).parameters:
+        p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
+    _add_run_options(p)
+    if hasattr(module, "add_arguments"):
+        module.add_arguments(p)
+    p.set_defaults(func=_study)
+
+
+def out_dir_of(args: argparse.Namespace) -> Path:
+    """Where the study command ``args`` writes (``--out``, else outputs/minipusht/<command>)."""
+    from minipusht.studies import common
+
+    return common.out_dir(args.command, args.out)
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m minipusht",
         description="Push-T in pymunk: scripted expert, demonstrations, closed-loop studies.",
@@ -286,7 +284,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_expert)
 
-    from minipusht.train_eval import DEFAULT_DATA
+    from minipusht.policies.training import DEFAULT_DATA
 
     p = sub.add_parser(
         "train",
@@ -324,77 +322,28 @@ def main(argv: list[str] | None = None) -> None:
     p.set_defaults(func=_eval)
 
     p = sub.add_parser(
-        "p1",
-        help="claim P1: regression, flow, MIP, straight flow, residual regression x 3 seeds",
-        description="Train (or load) and evaluate the five objectives over three seeds; write "
-        "CSV, bar chart, filmstrip and GIF to --out (the committed results: --out "
-        "minipusht/results).",
-    )
-    p.add_argument("--out", default=None, help="results folder (default: outputs/minipusht/p1)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--data", default=DEFAULT_DATA)
-    p.add_argument("--steps", type=int, default=None, help="override TrainConfig.steps")
-    p.add_argument(
-        "--ship",
-        action="store_true",
-        help="copy every checkpoint (float16) to minipusht/checkpoints/",
-    )
-    p.add_argument("--jobs", type=int, default=1, help="policies trained at once (processes)")
-    _add_run_options(p)
-    p.set_defaults(func=_p1)
-
-    from minipusht import recipe
-
-    p = sub.add_parser(
-        "recipe",
-        help="the training-recipe search: score against training time, one knob at a time",
-        description="Train every (knob, setting, objective) of the recipe search that is not "
-        "yet in OUT/recipe_runs.csv, with a learning curve of closed-loop score; write "
-        "recipe_runs.csv, recipe.csv and recipe.png to --out (default outputs/minipusht/recipe; "
-        "the committed search is minipusht/results).",
-    )
-    p.add_argument("--knobs", nargs="+", choices=list(recipe.KNOBS), default=None)
-    p.add_argument("--settings", nargs="+", default=None, help="only these settings' labels")
-    p.add_argument("--objectives", nargs="+", choices=recipe.OBJECTIVES, default=recipe.OBJECTIVES)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--jobs", type=int, default=2, help="runs trained at once (processes)")
-    p.add_argument("--out", default=None, help="results folder")
-    p.add_argument(
-        "--table", action="store_true", help="only print OUT's results as a markdown table"
-    )
-    p.set_defaults(func=_recipe)
-
-    from minipusht.zoo import STUDIES as NEEDS
-
-    p = sub.add_parser(
         "zoo",
         help="train (or list) the policies the studies use",
         description="Every (objective, variant, loss, dataset, chunk, seed) the studies "
         "evaluate, trained once into the checkpoint cache; resumable.",
     )
-    p.add_argument("--study", nargs="+", choices=list(NEEDS), default=None, help="default: all")
+    p.add_argument(
+        "--study", nargs="+", choices=studies.with_zoo(), default=None, help="default: all"
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--jobs", type=int, default=2, help="policies trained at once (processes)")
     p.add_argument("--list", action="store_true", help="only list them, cached or missing")
     _add_run_options(p)
     p.set_defaults(func=_zoo)
 
-    for name, (_, _, summary) in STUDIES.items():
-        p = sub.add_parser(
-            name,
-            help=summary,
-            description=f"{summary}. Trains missing policies through the zoo, evaluates, and "
-            f"writes minipusht/results/{name}*.csv and {name}*.png.",
-        )
-        p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (0 ships)")
-        p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
-        p.add_argument(
-            "--jobs", type=int, default=2, help="policies trained at once (processes; 2 cores)"
-        )
-        _add_run_options(p)
-        p.set_defaults(func=_study)
+    for name in studies.NAMES:
+        _add_study(sub, name)
+    return parser
 
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:
         parser.error("--episodes must be positive")

@@ -7,12 +7,12 @@
   pymunk < 7, so in a side environment: ``pip install gym-pusht tqdm`` there, then
   ``python -m minipusht.bench --no-policy`` with this repository on the path);
 - the expert: seconds per episode, and the time to collect 200 demonstrations;
-- a policy: training time (``train_eval.train`` at its default config) and 100 batched
+- a policy: training time (``policies.training.train`` at its default config) and 100 batched
   evaluation episodes (skipped with ``--no-policy``);
 - training throughput against the machine's limit: the single-thread float32 and bfloat16
   matmul peaks (best of a few 1024 x 1024 products) and, for the default network and the recipe
   search's 256 x 4 one (the latter in float32 and in bfloat16 mixed precision), optimiser
-  steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``recipe.flop_per_step``),
+  steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``training.flop_per_step``),
   the achieved GFLOP/s and its fraction of the peak of its precision, all in one run.
 """
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -142,8 +143,8 @@ def training_roofline(steps: int = 200) -> list[dict]:
 
     import torch
 
-    from minipusht.policy import FEATURE_DIMS, ChunkPolicy, TrainConfig
-    from minipusht.recipe import flop_per_step
+    from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy, TrainConfig
+    from minipusht.policies.training import flop_per_step
     from toyexp.train import fit
 
     out = []
@@ -174,6 +175,33 @@ def training_roofline(steps: int = 200) -> list[dict]:
     return out
 
 
+def bench_policy(quick: bool = False) -> dict[str, float]:
+    """Training speed per P1 objective and the time of 100 batched evaluation episodes.
+
+    Each objective trains a fresh policy for ``n`` steps (1000, or 200 with ``quick``) at the
+    default config; the time for the default ``TrainConfig().steps`` is extrapolated from it
+    (the per-step cost is constant). Evaluation runs 100 episodes (20 with ``quick``) of the
+    briefly trained policies, which mostly run to the 300-step limit: an upper bound.
+    """
+    from minipusht.policies.chunk import TrainConfig
+    from minipusht.policies.evaluation import evaluate
+    from minipusht.policies.training import DEFAULT_DATA, train
+
+    out = {}
+    n = 200 if quick else 1000
+    episodes = 20 if quick else 100
+    full = TrainConfig().steps
+    for objective in ("regression", "flow", "mip", "straight_flow", "residual_regression"):
+        config = TrainConfig(objective=objective, steps=n)
+        policy, meta = train(config, DEFAULT_DATA, seed=12345, progress=False, retrain=True)
+        Path(meta["path"]).unlink()  # a benchmark run, not a result
+        out[f"train_{objective}_s_per_{full}_steps"] = meta["train_seconds"] * full / n
+        if objective in ("regression", "flow", "mip"):
+            result = evaluate(policy, episodes=episodes, seed=0, progress=False)
+            out[f"eval_{objective}_{episodes}_episodes_s"] = result["seconds"]
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (noisier figures)")
@@ -194,8 +222,6 @@ def main() -> None:
         print(f"  {key:34s} {value:7.2f}")
     if not args.no_policy:
         import torch
-
-        from minipusht.train_eval import bench_policy
 
         # One thread, as in training: these networks are too small to gain from a second one,
         # and two threads lose badly as soon as anything else shares the cores.

@@ -1,33 +1,33 @@
-"""Writing study results: CSV rows, mean ± std over seeds, and figures (Agg backend)."""
+"""Study results: mean ± std over seeds, the closed-loop columns of a row, bar charts and
+figures (Agg backend), and where results go. CSV files and the ``run.txt`` record are
+``toyexp.records``' (re-exported here as ``write_csv``, ``read_csv``).
+"""
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
+from toyexp.records import read_csv, write_csv
+
+__all__ = [
+    "OUTPUTS_DIR",
+    "RESULTS_DIR",
+    "bars",
+    "figure",
+    "mean_std",
+    "outcome",
+    "read_csv",
+    "save",
+    "success_se",
+    "write_csv",
+]
+
+# The committed results (``minipusht/results/``): written only when named as ``--out``.
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
-# Where a command writes unless told ``--out`` (gitignored): committed results change only
-# when a results folder is named explicitly.
+# Where a command writes unless told ``--out`` (gitignored): ``OUTPUTS_DIR / <command>``.
 OUTPUTS_DIR = Path(__file__).resolve().parent.parent / "outputs" / "minipusht"
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    """Rows of equal keys to ``path`` (header from the union of keys, in first-seen order)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = list(dict.fromkeys(k for row in rows for k in row))
-    partial = path.with_name(path.name + ".tmp")  # written whole, then renamed
-    with open(partial, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=names)
-        writer.writeheader()
-        writer.writerows(rows)
-    partial.replace(path)
-
-
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> list[dict]:
@@ -60,7 +60,7 @@ def success_se(success: float, episodes: int) -> float:
 
 
 def outcome(result: dict, episodes: int) -> dict:
-    """The closed-loop columns of a study row from ``train_eval.evaluate``'s result."""
+    """The closed-loop columns of a study row from ``evaluation.evaluate``'s result."""
     success = result["success"]
     return {
         "success": success,

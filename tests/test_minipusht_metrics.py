@@ -6,14 +6,13 @@ numbers are recomputed from the recorded trajectory with ``coverage_of_pose``.
 """
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from minipusht import train_eval as te
 from minipusht.env import GOAL_POSE, coverage_of_pose
-from minipusht.policy import Normaliser
+from minipusht.policies import evaluation
+from minipusht.policies.chunk import Normaliser
 
 GX, GY, GA = GOAL_POSE
 # The T's symmetry axis is the block frame's v axis; pushing the stem's end along -v goes
@@ -35,11 +34,11 @@ class ScriptedPusher:
     """Not a network: every chunk moves the PD target 12 px per step along ``PUSH`` from the
     agent's latest position, so the block is pushed onto the goal's line and past it."""
 
-    config = SimpleNamespace(n_obs=2, horizon=16, objective="scripted pusher")
+    n_obs, horizon, name = 2, 16, "scripted pusher"  # the policies.Policy protocol
 
     def predict(self, history, *, nfe=None, noise=None, generator=None):
         agent = np.asarray(history)[:, -1, :2]
-        steps = 12.0 * np.arange(1, self.config.horizon + 1)
+        steps = 12.0 * np.arange(1, self.horizon + 1)
         return agent[:, None, :] + steps[None, :, None] * PUSH
 
 
@@ -47,7 +46,7 @@ def test_score_is_the_mean_of_each_episodes_best_reward():
     # Two pushes 8 and 4 px off the goal's line (peak coverage ~0.85 and ~0.92, no success),
     # and one start on the goal itself (coverage 1 > 0.95: success at the first step).
     starts = np.array([start_state(40, 8), start_state(40, 4), start_state(0, 0)])
-    r = te.evaluate(
+    r = evaluation.evaluate(
         ScriptedPusher(), 3, start_states=starts, max_steps=24, trajectories=True, progress=False
     )
     assert r["steps"].tolist() == [24, 24, 1]

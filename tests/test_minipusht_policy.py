@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from minipusht import data
-from minipusht import train_eval as te
 from minipusht.env import PushTEnv
-from minipusht.policy import (
+from minipusht.policies import evaluation, training
+from minipusht.policies.chunk import (
     ADDED_FIELDS,
     ChunkPolicy,
     TrainConfig,
@@ -52,15 +52,15 @@ def test_make_samples_history_and_chunk_padding():
 
 
 def test_cache_key_depends_on_config_data_and_seed():
-    base = te.cache_key(TrainConfig(), "abc", 0)
-    assert base == te.cache_key(TrainConfig(), "abc", 0)
+    base = training.cache_key(TrainConfig(), "abc", 0)
+    assert base == training.cache_key(TrainConfig(), "abc", 0)
     assert (
         len(
             {
                 base,
-                te.cache_key(TrainConfig(steps=7), "abc", 0),
-                te.cache_key(TrainConfig(), "abd", 0),
-                te.cache_key(TrainConfig(), "abc", 1),
+                training.cache_key(TrainConfig(steps=7), "abc", 0),
+                training.cache_key(TrainConfig(), "abd", 0),
+                training.cache_key(TrainConfig(), "abc", 1),
             }
         )
         == 4
@@ -76,37 +76,39 @@ def test_a_stored_config_that_predates_a_field_gets_the_value_it_was_trained_wit
     config = TrainConfig.from_dict(stored)
     assert config.precision == "fp32" and config.ema_warmup is False
     assert all(getattr(config, name) == value for name, value in ADDED_FIELDS.items())
-    assert te.cache_key(config, "abc", 0) == te.cache_key(
+    assert training.cache_key(config, "abc", 0) == training.cache_key(
         TrainConfig.from_dict(stored | {"precision": "fp32"}), "abc", 0
     )
     assert TrainConfig.from_dict(stored | {"precision": "bf16"}).precision == "bf16"
 
 
 def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
-    monkeypatch.setattr(te, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(te, "SHIPPED_DIR", tmp_path / "shipped")
+    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
     ds = data.collect("deterministic", 2, seed=3, progress=False)
     path = tmp_path / "demos.npz"
     data.save(ds, path)
     torch.set_num_threads(1)
     config = TrainConfig(objective="mip", hidden=32, depth=1, steps=30, batch_size=64)
-    policy, meta = te.train(config, path, seed=0, progress=False)
+    policy, meta = training.train(config, path, seed=0, progress=False)
     assert len(meta["loss_history"]) > 0 and np.isfinite(meta["loss_history"]).all()
     assert meta["loss_history"][-1] < meta["loss_history"][0]  # 30 Adam steps do reduce it
     # The same request loads the cached checkpoint instead of training again.
-    again, meta2 = te.train(config, path, seed=0, progress=False)
+    again, meta2 = training.train(config, path, seed=0, progress=False)
     assert meta2["path"] == meta["path"]
     for a, b in zip(policy.net.parameters(), again.net.parameters(), strict=True):
         torch.testing.assert_close(a, b)
-    result = te.evaluate(policy, episodes=3, seed=0, progress=False, record=1, record_every=50)
+    result = evaluation.evaluate(
+        policy, episodes=3, seed=0, progress=False, record=1, record_every=50
+    )
     assert 0.0 <= result["success"] <= 1.0 and 0.0 <= result["score"] <= 1.0
     assert result["steps"].max() <= 300 and len(result["frames"]) == 1
     # Evaluation is reproducible: same policy, same seed, same episodes.
-    repeat = te.evaluate(again, episodes=3, seed=0, progress=False)
+    repeat = evaluation.evaluate(again, episodes=3, seed=0, progress=False)
     np.testing.assert_array_equal(repeat["max_reward"], result["max_reward"])
     # Open-loop error per chunk index: with every step drawn (samples >= N), index k is the
     # mean distance between the k-th predicted and demonstrated actions over all steps.
-    err = te.open_loop_error(policy, path, samples=10_000)
+    err = evaluation.open_loop_error(policy, path, samples=10_000)
     assert err.shape == (config.horizon,)
     dist = []
     for states, actions in data.load(path).episodes():
@@ -119,7 +121,7 @@ def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
 def test_predict_shapes_for_a_generative_objective():
     config = TrainConfig(objective="flow", hidden=16, depth=1, obs="keypoints")
     net = ChunkPolicy.build_net(config)
-    from minipusht.policy import Normaliser
+    from minipusht.policies.chunk import Normaliser
 
     policy = ChunkPolicy(
         config,
@@ -135,25 +137,25 @@ def test_predict_shapes_for_a_generative_objective():
 
 
 def test_shipped_checkpoints_load_and_act():
-    paths = sorted(te.SHIPPED_DIR.glob("*.pt"))
+    paths = sorted(training.SHIPPED_DIR.glob("*.pt"))
     assert sum(p.stat().st_size for p in paths) <= 8e6  # "a few MB": they are float16
     states = np.tile(np.array([100.0, 100.0, 256.0, 300.0, 0.5]), (2, 2, 1))
     objectives = set()
     for path in paths:
-        policy, meta = te.load_checkpoint(path)
+        policy, meta = training.load_checkpoint(path)
         assert meta["key"] in path.name
         objectives.add(policy.config.objective)
         chunk = policy.predict(states, generator=torch.Generator().manual_seed(0))
         assert chunk.shape == (2, policy.config.horizon, 2) and np.isfinite(chunk).all()
     # The P1 table's seed-0 policies, which notebook 06 loads instead of training.
     assert {"regression", "flow", "mip", "straight_flow", "residual_regression"} <= objectives
-    from minipusht.p1 import OBJECTIVES
+    from minipusht.studies.p1 import OBJECTIVES
 
     for objective in OBJECTIVES:
-        found = te.find_checkpoint(
-            TrainConfig(objective=objective), data.load(te.DEFAULT_DATA).sha256, 0
+        found = training.find_checkpoint(
+            TrainConfig(objective=objective), data.load(training.DEFAULT_DATA).sha256, 0
         )
-        assert found is not None and found.parent == te.SHIPPED_DIR, objective
+        assert found is not None and found.parent == training.SHIPPED_DIR, objective
 
 
 @pytest.mark.parametrize(

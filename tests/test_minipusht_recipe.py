@@ -9,12 +9,13 @@ import pytest
 import torch
 
 import minipusht
-from minipusht import data, recipe, report
-from minipusht import train_eval as te
-from minipusht.policy import ADDED_FIELDS, ChunkPolicy, TrainConfig
+from minipusht import data, report
+from minipusht.policies import evaluation, training
+from minipusht.policies.chunk import ADDED_FIELDS, ChunkPolicy, TrainConfig
+from minipusht.studies import recipe
 from toyexp import nets, objectives, train
 
-te_evaluate = te.evaluate
+plain_evaluate = evaluation.evaluate
 
 # Every field the recipe added, away from its default.
 RECIPE_CONFIG = TrainConfig(
@@ -38,8 +39,8 @@ RECIPE_CONFIG = TrainConfig(
 
 @pytest.fixture
 def tiny_demos(tmp_path, monkeypatch):
-    monkeypatch.setattr(te, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(te, "SHIPPED_DIR", tmp_path / "shipped")
+    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
     path = tmp_path / "demos.npz"
     data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
     return path
@@ -56,22 +57,22 @@ def test_recipe_config_round_trips_through_the_checkpoint_cache(tiny_demos, monk
         calls.append(policy)
         return {"probe": float(len(calls)), "seen_step": point["step"]}
 
-    policy, meta = te.train(RECIPE_CONFIG, tiny_demos, 0, progress=False, curve=curve,
+    policy, meta = training.train(RECIPE_CONFIG, tiny_demos, 0, progress=False, curve=curve,
                             curve_points=3)  # fmt: skip
     assert policy.config == RECIPE_CONFIG
     assert set(laws) == {"beta"} and len(laws) == RECIPE_CONFIG.steps  # the config's law of t
     sha = data.load(tiny_demos).sha256
-    assert meta["key"] == te.cache_key(RECIPE_CONFIG, sha, 0)
-    assert te.find_checkpoint(RECIPE_CONFIG, sha, 0) == te.CACHE_DIR / (
-        te.checkpoint_name(RECIPE_CONFIG, meta["key"])
+    assert meta["key"] == training.cache_key(RECIPE_CONFIG, sha, 0)
+    assert training.find_checkpoint(RECIPE_CONFIG, sha, 0) == training.CACHE_DIR / (
+        training.checkpoint_name(RECIPE_CONFIG, meta["key"])
     )
     # Every recipe field is part of the key: changing any one of them misses the cache.
     defaults = asdict(TrainConfig())
     for name in (n for n in ADDED_FIELDS if getattr(RECIPE_CONFIG, n) != defaults[n]):
         changed = replace(RECIPE_CONFIG, **{name: defaults[name]})
-        assert te.cache_key(changed, sha, 0) != meta["key"], name
+        assert training.cache_key(changed, sha, 0) != meta["key"], name
     # A default-valued added field stays out of the key (older checkpoints keep their names).
-    assert te.cache_key(TrainConfig(), sha, 0) == te.cache_key(
+    assert training.cache_key(TrainConfig(), sha, 0) == training.cache_key(
         replace(TrainConfig(), time_sampling="uniform"), sha, 0
     )
     # The learning curve: 12 steps, 3 points -> steps 4, 8, 12, stored in the checkpoint.
@@ -89,7 +90,7 @@ def test_load_policy_and_evaluate_public_api(tiny_demos):
     with pytest.raises(FileNotFoundError, match="python -m minipusht train --objective regression"):
         minipusht.load_policy("regression", dataset=str(tiny_demos), hidden=8, depth=1, steps=5,
                               batch_size=32)  # fmt: skip
-    trained, _ = te.train(config, tiny_demos, 0, progress=False)
+    trained, _ = training.train(config, tiny_demos, 0, progress=False)
     loaded = minipusht.load_policy(
         "regression", dataset=str(tiny_demos), hidden=8, depth=1, steps=5, batch_size=32
     )
@@ -104,12 +105,12 @@ def test_load_policy_and_evaluate_public_api(tiny_demos):
 
 
 def test_load_policy_finds_every_shipped_checkpoint():
-    paths = sorted(te.SHIPPED_DIR.glob("*.pt"))
+    paths = sorted(training.SHIPPED_DIR.glob("*.pt"))
     assert paths, "no shipped checkpoints"
-    sha = data.load(te.DEFAULT_DATA).sha256
+    sha = data.load(training.DEFAULT_DATA).sha256
     defaults = asdict(TrainConfig())
     for path in paths:
-        policy, meta = te.load_checkpoint(path)
+        policy, meta = training.load_checkpoint(path)
         assert meta["dataset_sha256"] == sha, path.name
         config = asdict(policy.config)
         overrides = {k: v for k, v in config.items() if v != defaults[k] and k != "objective"}
@@ -139,7 +140,9 @@ def test_recipe_search_writes_curves_point_by_point_and_resumes(tiny_demos, tmp_
     monkeypatch.setattr(recipe, "BASE_DATA", str(tiny_demos))
     monkeypatch.setattr(recipe, "EPISODES", 2)
     monkeypatch.setattr(recipe, "NFES", (1,))
-    monkeypatch.setattr(te, "evaluate", lambda *a, **k: te_evaluate(*a, **k | {"max_steps": 8}))
+    monkeypatch.setattr(
+        evaluation, "evaluate", lambda *a, **k: plain_evaluate(*a, **k | {"max_steps": 8})
+    )
     out = tmp_path / "search"
     rows = recipe.run(["base"], ("regression", "flow"), out_dir=out)
     curve = [r for r in rows if r["knob"] == "base"]

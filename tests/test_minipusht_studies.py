@@ -5,14 +5,15 @@ import numpy as np
 import pytest
 import torch
 
-from minipusht import data, probe, report, zoo
-from minipusht import train_eval as te
-from minipusht.ablations import NearestNeighbourPolicy
+from minipusht import data, report, studies
 from minipusht.env import PushTEnv, reset_state_of
-from minipusht.lipschitz import measure
-from minipusht.manifold import TWO_PASS, two_pass
-from minipusht.multimodality import FirstChunk, gaussian_separation, route, separation, winding
-from minipusht.policy import ChunkPolicy, Normaliser, TrainConfig
+from minipusht.policies import evaluation, probe, training, zoo
+from minipusht.policies.chunk import ChunkPolicy, Normaliser, TrainConfig
+from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
+from minipusht.studies.clusters import FirstChunk, gaussian_separation, separation
+from minipusht.studies.diversity import route, winding
+from minipusht.studies.lipschitz import measure
+from minipusht.studies.stabilise import TWO_PASS, two_pass
 
 SMALL = "deterministic_s0_n200"
 
@@ -160,7 +161,7 @@ def test_evaluate_from_start_states_with_a_first_chunk():
     policy = untrained("regression")
     start = np.array([[100.0, 100.0, 256.0, 256.0, 0.0]] * 2)
     chunk = np.tile(np.array([[200.0, 120.0]]), (2, 16, 1))
-    r = te.evaluate(
+    r = evaluation.evaluate(
         FirstChunk(policy, chunk),
         2,
         start_states=start,
@@ -189,18 +190,18 @@ def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():
     from toyexp import objectives
 
     with pytest.raises(ValueError, match="valid: p1, lipschitz"):
-        zoo.needs("nope")
-    for study in zoo.STUDIES:
-        for e in zoo.needs(study):
+        studies.needs("nope")
+    for study in studies.with_zoo():
+        for e in studies.needs(study):
             module = objectives.get(e.config.objective)
             assert e.config.variant is None or e.config.variant in module.VARIANTS
             data.resolve(e.dataset)
     # A field added to TrainConfig at its default leaves the cache key (and so every
     # shipped checkpoint) unchanged.
-    sha = data.load(te.DEFAULT_DATA).sha256
+    sha = data.load(training.DEFAULT_DATA).sha256
     for objective in zoo.P1_OBJECTIVES:
-        found = te.find_checkpoint(TrainConfig(objective=objective), sha, 0)
-        assert found is not None and found.parent == te.SHIPPED_DIR
+        found = training.find_checkpoint(TrainConfig(objective=objective), sha, 0)
+        assert found is not None and found.parent == training.SHIPPED_DIR
 
 
 @pytest.mark.parametrize(
@@ -221,7 +222,7 @@ def test_study_cli_bad_arguments_exit_2(argv, message, capsys):
 
 def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkeypatch):
     """Both studies end to end on the shipped seed-0 policies, shrunk to a few states."""
-    from minipusht import lipschitz, manifold
+    from minipusht.studies import lipschitz, off_manifold
 
     monkeypatch.setattr(lipschitz, "N_STATES", 3)
     monkeypatch.setattr(lipschitz, "N_PERTURB", 2)
@@ -229,10 +230,10 @@ def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkey
     rows = lipschitz.run(out_dir=tmp_path, progress=False)
     assert [r["method"] for r in rows] == ["regression", "flow", "mip"]
     assert all(r["lipschitz_obs"] > 0 for r in rows)
-    monkeypatch.setattr(manifold, "N_STATES", 3)
-    monkeypatch.setattr(manifold, "N_PERTURB", 2)
-    monkeypatch.setattr(manifold.probe, "VALIDATION", ("deterministic", 1, 1000))
-    rows = manifold.off_manifold(episodes=2, out_dir=tmp_path, progress=False)
+    monkeypatch.setattr(off_manifold, "N_STATES", 3)
+    monkeypatch.setattr(off_manifold, "N_PERTURB", 2)
+    monkeypatch.setattr(off_manifold.probe, "VALIDATION", ("deterministic", 1, 1000))
+    rows = off_manifold.run(episodes=2, out_dir=tmp_path, progress=False)
     assert len(rows) == 7  # five objectives, flow at three NFEs
     # More neighbours span more: the norm can only shrink as k grows.
     assert all(r["off_manifold_k2"] >= r["off_manifold_k4"] >= r["off_manifold_k8"] for r in rows)
@@ -241,9 +242,9 @@ def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkey
 
 
 def test_knn_study_writes_its_results(tmp_path, monkeypatch):
-    from minipusht import ablations
+    from minipusht.studies import knn
 
-    monkeypatch.setattr(ablations.zoo, "HORIZONS", (8,))
-    rows = ablations.knn(episodes=3, out_dir=tmp_path, progress=False)
+    monkeypatch.setattr(knn.zoo, "HORIZONS", (8,))
+    rows = knn.run(episodes=3, out_dir=tmp_path, progress=False)
     assert rows[0]["horizon"] == 8 and 0 <= rows[0]["success"] <= 1
     assert (tmp_path / "knn.png").exists()

@@ -4,9 +4,9 @@ typical wrong ones with a hint."""
 import numpy as np
 import pytest
 
-from minipusht.lipschitz import finite_difference_constant
-from minipusht.policy import TrainConfig, make_samples
-from minipusht.probe import off_manifold_norm
+from minipusht.policies.chunk import TrainConfig, make_samples
+from minipusht.policies.probe import off_manifold_norm
+from minipusht.studies.lipschitz import finite_difference_constant
 from tutorial.checks import minipusht as checks
 
 

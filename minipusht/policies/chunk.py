@@ -9,7 +9,8 @@ agent position (``"keypoints"``, 18 numbers, as in Diffusion Policy's low-dimens
 or the raw state (``"state"``). Actions are PD targets, by default in the block's frame at the
 time of the prediction (``action_frame``). Observations and actions are scaled to [-1, 1] per
 dimension with the training data's min and max. The defaults of ``TrainConfig`` are the outcome
-of the training-recipe search (``minipusht/recipe.py``; its results README section says why).
+of the training-recipe search (``minipusht/studies/recipe.py``; its results README section says
+why).
 
 Training samples: at every step ``t`` of every demonstration, obs = features of states
 ``t-1, t`` (the first is repeated at ``t = 0``) and act = actions ``t .. t+15`` (the last
@@ -258,6 +259,19 @@ class ChunkPolicy:
         self.obs_norm = obs_norm
         self.act_norm = act_norm
         self.objective = objectives.get(config.objective)
+
+    # The ``policies.Policy`` protocol: what evaluation needs beyond ``predict``.
+    @property
+    def n_obs(self) -> int:
+        return self.config.n_obs
+
+    @property
+    def horizon(self) -> int:
+        return self.config.horizon
+
+    @property
+    def name(self) -> str:
+        return self.config.objective
 
     @staticmethod
     def build_net(config: TrainConfig) -> ConditionalMLP | TemporalUNet:

@@ -25,7 +25,7 @@ import torch
 
 from minipusht import ENV_ID, data
 from minipusht.env import reset_state_of
-from minipusht.policy import demo_steps, features
+from minipusht.policies.chunk import demo_steps, features
 
 VALIDATION = ("deterministic", 20, 1000)  # (style, episodes, seed): held-out demonstrations
 
@@ -54,7 +54,7 @@ class Demos:
     """One dataset's steps with the normalised views the measurements use.
 
     ``obs (N, n_obs * 18)``: z-scored keypoint histories, flattened; ``chunks (N, H * 2)``:
-    z-scored action chunks, flattened; ``steps``: ``policy.demo_steps`` of the dataset.
+    z-scored action chunks, flattened; ``steps``: ``chunk.demo_steps`` of the dataset.
     """
 
     steps: dict[str, np.ndarray]

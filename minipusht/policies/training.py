@@ -1,13 +1,13 @@
-"""Train chunked policies (cached) and evaluate them in closed loop on Push-T.
+"""Train chunked policies on Push-T demonstrations, through a checkpoint cache.
 
     policy, info = train(TrainConfig(objective="mip"), "deterministic_s0_n1000", seed=0)
-    result = evaluate(policy, episodes=100, seed=0)   # success rate, mean max score
+    policy = load_policy("mip", seed=0)    # shipped or cached, never trained here
 
 Checkpoints are keyed by a hash of (TrainConfig, dataset checksum, seed, network layout):
 ``train`` loads a shipped one from ``minipusht/checkpoints/`` or a cached one from
 ``.cache/minipusht/`` when it exists and trains (then caches) otherwise, so later studies
-reuse networks instead of retraining. Evaluation always runs the weights as stored (float16,
-see ``ChunkPolicy.state``).
+reuse networks instead of retraining. A loaded policy runs the weights as stored (float16,
+see ``ChunkPolicy.state``); ``evaluation.evaluate`` runs it in closed loop.
 """
 
 from __future__ import annotations
@@ -19,24 +19,22 @@ from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
-from minipusht import ENV_ID, data
-from minipusht.env import WORKSPACE, reset_state_of
-from minipusht.policy import (
+from minipusht import data
+from minipusht.policies.chunk import (
     ADDED_FIELDS,
+    FEATURE_DIMS,
     ChunkPolicy,
     Normaliser,
     TrainConfig,
-    demo_steps,
     make_samples,
 )
+from toyexp import objectives
 from toyexp.train import fit
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
 CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
 DEFAULT_DATA = "deterministic_s0_n1000"
@@ -202,150 +200,19 @@ def train(
     return policy, meta
 
 
-def evaluate(
-    policy: ChunkPolicy,
-    episodes: int = 100,
-    seed: int = 0,
-    *,
-    n_action: int = 8,
-    nfe: int | None = None,
-    noise: str | None = None,
-    record: int = 0,
-    record_every: int = 1,
-    reset_seeds: list[int] | None = None,
-    start_states: np.ndarray | None = None,
-    max_steps: int | None = None,
-    trajectories: bool = False,
-    env_kwargs: dict | None = None,
-    progress: bool = True,
-) -> dict:
-    """Closed-loop evaluation from ``data.eval_reset_seeds(seed, episodes)``, all episodes batched.
+def flop_per_step(config: TrainConfig) -> int:
+    """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
+    batch, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the optimiser's
+    and the elementwise work are left out, a few per cent here)."""
+    from torch.utils.flop_counter import FlopCounterMode
 
-    ``reset_seeds`` overrides the initial states (e.g. a dataset's ``reset_seeds``);
-    ``start_states (episodes, 5)`` starts from given states instead (``env.reset_state_of``,
-    at rest, the first observation repeated as history). ``max_steps`` ends episodes early
-    (default: the env's 300-step limit); ``trajectories`` returns every episode's states;
-    ``env_kwargs`` go to ``gym.make`` (e.g. ``{"success_threshold": 0.98}``).
-    Every env steps in lock step, so one network call serves all unfinished episodes at each
-    re-planning point (every ``n_action`` steps). Sampling noise comes from
-    ``torch.Generator().manual_seed(seed)``.
-
-    Returns dict with ``success`` (fraction with coverage > 0.95 within 300 steps), ``score``
-    (mean over episodes of the maximum reward), per-episode arrays ``successes``, ``max_reward``,
-    ``final_reward``, ``steps``, ``seconds``, ``frames`` (list of ``record`` lists of RGB
-    frames, every ``record_every`` steps, for the first episodes) and, with ``trajectories``,
-    ``states`` and ``actions`` (lists of ``(steps + 1, 5)`` and ``(steps, 2)`` arrays).
-    """
-    n_obs = policy.config.n_obs
-    horizon = policy.config.horizon
-    if not 1 <= n_action <= horizon:
-        raise ValueError(f"n_action must be in [1, {horizon}], got {n_action}")
-    envs = [gym.make(ENV_ID, **(env_kwargs or {})) for _ in range(episodes)]
-    generator = torch.Generator().manual_seed(seed)
-    seeds = data.eval_reset_seeds(seed, episodes) if reset_seeds is None else list(reset_seeds)
-    if len(seeds) != episodes or (start_states is not None and len(start_states) != episodes):
-        raise ValueError(f"need {episodes} reset seeds or start states")
-    history = np.zeros((episodes, n_obs, 5))
-    for i, (env, reset_seed) in enumerate(zip(envs, seeds, strict=True)):
-        if start_states is None:
-            obs, _ = env.reset(seed=reset_seed)
-        else:
-            obs, _ = env.reset(options={"reset_to_state": reset_state_of(start_states[i])})
-        history[i] = obs
-    states, actions = [[h[-1].copy()] for h in history], [[] for _ in range(episodes)]
-    active = np.ones(episodes, dtype=bool)
-    success = np.zeros(episodes, dtype=bool)
-    max_reward = np.zeros(episodes)
-    final_reward = np.zeros(episodes)
-    steps = np.zeros(episodes, dtype=int)
-    frames = [[env.render()] for env in envs[:record]]
-    start = time.perf_counter()
-    bar = tqdm(total=episodes, desc=f"eval {policy.config.objective}", disable=not progress)
-    while active.any():
-        idx = np.flatnonzero(active)
-        chunks = policy.predict(history[idx], nfe=nfe, noise=noise, generator=generator)
-        chunks = np.clip(chunks, 0.0, WORKSPACE)  # the action box; the env itself does not clip
-        for j, i in enumerate(idx):
-            env = envs[i]
-            for action in chunks[j, :n_action]:
-                obs, reward, terminated, truncated, _ = env.step(action)
-                steps[i] += 1
-                max_reward[i] = max(max_reward[i], reward)
-                final_reward[i] = reward
-                history[i] = np.concatenate([history[i, 1:], obs[None]])
-                if trajectories:
-                    states[i].append(obs)
-                    actions[i].append(action)
-                if i < record and steps[i] % record_every == 0:
-                    frames[i].append(env.render())
-                if terminated or truncated or steps[i] == max_steps:
-                    success[i] = terminated
-                    active[i] = False
-                    bar.update(1)
-                    break
-        bar.set_postfix(success=f"{success.sum()}/{episodes - active.sum()}")
-    bar.close()
-    for env in envs:
-        env.close()
-    return {
-        "success": float(success.mean()),
-        "score": float(max_reward.mean()),
-        "successes": success,
-        "max_reward": max_reward,
-        "final_reward": final_reward,
-        "steps": steps,
-        "seconds": time.perf_counter() - start,
-        "frames": frames,
-    } | (
-        {"states": [np.array(x) for x in states], "actions": [np.array(x) for x in actions]}
-        if trajectories
-        else {}
-    )
-
-
-def open_loop_error(
-    policy: ChunkPolicy,
-    dataset: str = DEFAULT_DATA,
-    samples: int = 4000,
-    seed: int = 0,
-    *,
-    nfe: int | None = None,
-    noise: str | None = None,
-) -> np.ndarray:
-    """Mean distance in pixels between predicted and demonstrated actions, per chunk index.
-
-    ``samples`` time steps drawn without replacement (``numpy`` generator seeded with ``seed``)
-    from the demonstrations of ``dataset``; the policy sees each step's true state history.
-    Returns ``(horizon,)``: the error of the k-th action of the chunk. This is the open-loop
-    fit, what training sees; the closed loop (``evaluate``) adds the drift it causes.
-    """
-    cfg = policy.config
-    steps = demo_steps(data.load(dataset), cfg.n_obs, cfg.horizon, cfg.labels)
-    histories, chunks = steps["histories"], steps["chunks"]
-    pick = np.random.default_rng(seed).choice(len(chunks), min(samples, len(chunks)), False)
-    generator = torch.Generator().manual_seed(seed)
-    pred = policy.predict(histories[pick], nfe=nfe, noise=noise, generator=generator)
-    return np.linalg.norm(pred - chunks[pick], axis=-1).mean(axis=0)
-
-
-def bench_policy(quick: bool = False) -> dict[str, float]:
-    """Training speed per P1 objective and the time of 100 batched evaluation episodes.
-
-    Each objective trains a fresh policy for ``n`` steps (1000, or 200 with ``quick``) at the
-    default config; the time for the default ``TrainConfig().steps`` is extrapolated from it
-    (the per-step cost is constant). Evaluation runs 100 episodes (20 with ``quick``) of the
-    briefly trained policies, which mostly run to the 300-step limit: an upper bound.
-    """
-    out = {}
-    n = 200 if quick else 1000
-    episodes = 20 if quick else 100
-    full = TrainConfig().steps
-    for objective in ("regression", "flow", "mip", "straight_flow", "residual_regression"):
-        config = TrainConfig(objective=objective, steps=n)
-        policy, meta = train(config, DEFAULT_DATA, seed=12345, progress=False, retrain=True)
-        Path(meta["path"]).unlink()  # a benchmark run, not a result
-        out[f"train_{objective}_s_per_{full}_steps"] = meta["train_seconds"] * full / n
-        if objective in ("regression", "flow", "mip"):
-            result = evaluate(policy, episodes=episodes, seed=0, progress=False)
-            out[f"eval_{objective}_{episodes}_episodes_s"] = result["seconds"]
-    return out
+    net = ChunkPolicy.build_net(config)
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+    act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
+    with FlopCounterMode(display=False) as counter:
+        loss = objectives.get(config.objective).loss(
+            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs()
+        )
+        loss.backward()
+    return int(counter.get_total_flops())

@@ -3,11 +3,12 @@
     python -m minipusht zoo --jobs 2                 # train whatever is missing, all studies
     python -m minipusht zoo --study variants --list  # what one study needs, and what is cached
 
-A zoo entry is (``TrainConfig``, dataset, seed). ``train_eval.train`` keys its checkpoint
+A zoo entry is (``TrainConfig``, dataset, seed). ``training.train`` keys its checkpoint
 cache by exactly that, so a policy that two studies share (the P1 MIP, say, is the baseline
 of the variants, loss, chunk and stabilise studies) is trained once; an interrupted
 ``prepare`` resumes where it stopped. Every entry keeps the P1 defaults except the one thing
-its study varies.
+its study varies. Each study names its entries (its ``needs``, ``minipusht/studies/``) from
+the building blocks here.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import contextlib
 import multiprocessing
 from dataclasses import dataclass, replace
 
-from minipusht.policy import TrainConfig
-from minipusht.train_eval import DEFAULT_DATA, find_checkpoint, train
+from minipusht.policies.chunk import TrainConfig
+from minipusht.policies.training import DEFAULT_DATA, find_checkpoint, train
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -63,37 +64,6 @@ class Entry:
 def entry(objective: str, seed: int = 0, dataset: str = DEFAULT_DATA, **changes) -> Entry:
     """The P1-default policy of ``objective`` with ``changes`` to its ``TrainConfig``."""
     return Entry(replace(TrainConfig(objective=objective), **changes), dataset, seed)
-
-
-def needs(study: str, seeds: tuple[int, ...] = (0,)) -> list[Entry]:
-    """The zoo entries ``study`` evaluates (one per seed in ``seeds``)."""
-    if study not in STUDIES:
-        raise ValueError(f"unknown study {study!r}; valid: {', '.join(STUDIES)}")
-    return [e for seed in seeds for e in STUDIES[study](seed)]
-
-
-STUDIES = {
-    "p1": lambda s: [entry(o, s) for o in P1_OBJECTIVES],
-    "lipschitz": lambda s: [entry(o, s) for o in CORE],
-    "mean_action": lambda s: [entry("flow", s)],
-    "clusters": lambda s: [entry("flow", s), entry("flow", s, QUALITY_DATA["multimodal"])],
-    "deterministic": lambda s: (
-        [entry("flow", s)]
-        + [entry(o, s, QUALITY_DATA[d]) for d in ("multimodal", "deterministic") for o in CORE]
-    ),
-    "diversity": lambda s: [entry(o, s, QUALITY_DATA["multimodal"]) for o in CORE],
-    "off_manifold": lambda s: [entry(o, s) for o in P1_OBJECTIVES],
-    "nfe": lambda s: [entry(o, s) for o in ("flow", "straight_flow", "mip", "residual_regression")],
-    "stabilise": lambda s: [entry(o, s) for o in ("residual_regression", "mip", "tsd")],
-    "variants": lambda s: (
-        [entry(o, s) for o in P1_OBJECTIVES] + [entry(o, s, variant=v) for o, v in VARIANTS]
-    ),
-    "precision": lambda s: STUDIES["variants"](s),
-    "loss": lambda s: [entry(o, s, loss=n) for o in CORE for n in ("l2", "l1")],
-    "chunk": lambda s: [entry(o, s, horizon=h) for o in CORE for h in HORIZONS],
-    "knn": lambda s: [],  # no training: the demonstrations are the policy
-    "quality": lambda s: [entry(o, s, d) for d in QUALITY_DATA.values() for o in CORE],
-}
 
 
 def is_cached(e: Entry) -> bool:

@@ -3,7 +3,7 @@ Constant Estimation via Action Perturbation"; the paper's state Push-T: regressi
 flow 0.45).
 
     python -m minipusht lipschitz                 # shipped seed-0 policies, ~1 min
-    python -m minipusht lipschitz --seeds 0 1 2   # the committed results (P1's seeds)
+    python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results   # the committed results
 
 Per policy, on the ``N_STATES`` most ambiguous demonstration steps (``probe.critical_states``)
 with ``N_PERTURB`` feasible perturbations each (``probe.perturbed_histories``, ``EPS`` in
@@ -28,12 +28,20 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from minipusht import probe, report, zoo
+from minipusht import report
+from minipusht.policies import probe, zoo
+from minipusht.studies.common import out_dir as resolve_out
 
+CLAIMS = ("E3",)
+SUMMARY = "policy Lipschitz constants at critical states"
 N_STATES, N_PERTURB, EPS = 100, 64, 0.1
 EPSILONS = (0.03, 0.1, 0.3)  # the printed ratio depends on the scale; EPS is the headline
 METHODS = zoo.CORE
 PAPER = {"regression": 0.90, "flow": 0.45}  # state Push-T, averaged over three architectures
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry(o, seed) for o in METHODS]
 
 
 def printed_constant(expert: np.ndarray, a_pert: np.ndarray, eta: np.ndarray) -> float:
@@ -83,11 +91,12 @@ def run(
     seeds=(0,),
     jobs: int = 1,
     episodes: int | None = None,
-    out_dir=report.RESULTS_DIR,
+    out_dir=None,
     progress: bool = True,
 ) -> list:
     """Every figure per (method, seed, eps); ``episodes`` is unused (no closed loop here)."""
-    entries = [e for s in seeds for e in zoo.needs("lipschitz", (s,))]
+    out_dir = resolve_out("lipschitz", out_dir)
+    entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     demos = probe.Demos.of(entries[0].dataset)
     index, ambiguity = probe.critical_states(demos, N_STATES)

@@ -1,7 +1,7 @@
 """Claims C2, A2 and P2: function evaluations, validation loss, and where flow's chunks go.
 
     python -m minipusht nfe                  # shipped seed-0 policies, ~2 min
-    python -m minipusht nfe --seeds 0 1 2    # the committed results
+    python -m minipusht nfe --seeds 0 1 2 --out minipusht/results   # the committed results
 
 C2 (Section 4.2): only MIP and flow improve with more function evaluations; straight flow
 (= MIP without t conditioning, sampled like flow) gains nothing. A2 (appendix "Validation
@@ -21,9 +21,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from minipusht import probe, report, zoo
+from minipusht import report
 from minipusht.env import draw_scene
-from minipusht.train_eval import evaluate
+from minipusht.policies import probe, zoo
+from minipusht.policies.evaluation import evaluate
+from minipusht.studies.common import out_dir as resolve_out
+
+CLAIMS = ("C2", "A2", "P2")
+SUMMARY = "function evaluations"
 
 NFES = {
     "regression": (1,),
@@ -41,6 +46,11 @@ PAPER = {  # Tool-Hang, Chi-UNet (claim C2), success at each NFE
 }
 
 
+def needs(seed: int) -> list[zoo.Entry]:
+    """The policies sampled at several NFE (``run`` adds the regression baseline)."""
+    return [zoo.entry(o, seed) for o in ("flow", "straight_flow", "mip", "residual_regression")]
+
+
 def waypoints_inside_t(policy, demos: probe.Demos, nfe=None, seed: int = 0) -> float:
     """Fraction of predicted chunk waypoints inside the T at the validation states."""
     generator = torch.Generator().manual_seed(seed)
@@ -48,10 +58,9 @@ def waypoints_inside_t(policy, demos: probe.Demos, nfe=None, seed: int = 0) -> f
     return float(probe.inside_t(demos.steps["histories"][:, -1], chunks).mean())
 
 
-def run(
-    seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=report.RESULTS_DIR, progress=True
-) -> list[dict]:
-    entries = [e for s in seeds for e in zoo.needs("nfe", (s,)) + [zoo.entry("regression", s)]]
+def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=True) -> list[dict]:
+    out_dir = resolve_out("nfe", out_dir)
+    entries = [e for s in seeds for e in needs(s) + [zoo.entry("regression", s)]]
     zoo.prepare(entries, jobs, progress)
     val = probe.validation_demos(probe.Demos.of(entries[0].dataset))
     expert_inside = float(probe.inside_t(val.steps["histories"][:, -1], val.steps["chunks"]).mean())

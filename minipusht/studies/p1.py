@@ -29,11 +29,23 @@ from pathlib import Path
 
 import numpy as np
 
-from minipusht.policy import TrainConfig
-from minipusht.report import OUTPUTS_DIR, write_csv
-from minipusht.train_eval import DEFAULT_DATA, SHIPPED_DIR, evaluate, train
+from minipusht.policies import zoo
+from minipusht.policies.chunk import TrainConfig
+from minipusht.policies.evaluation import evaluate
+from minipusht.policies.render import filmstrip, rollout_gif
+from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
+from minipusht.report import write_csv
+from minipusht.studies.common import out_dir as resolve_out
 
-OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
+CLAIMS = ("P1",)
+SUMMARY = "regression, flow, MIP, straight flow, residual regression x 3 seeds"
+DESCRIPTION = (
+    "Train (or load) and evaluate the five objectives over three seeds; write CSV, bar chart, "
+    "filmstrip and GIF to --out (default outputs/minipusht/p1; the committed results: --out "
+    "minipusht/results)."
+)
+SEEDS, JOBS = (0, 1, 2), 1  # the command's defaults
+OBJECTIVES = zoo.P1_OBJECTIVES
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
 # Appendix state-based Push-T table of the paper: (best range, average range) of its Push-T
@@ -43,6 +55,34 @@ PAPER = {
     "regression": "0.92-0.95 / 0.83-0.89",
     "mip": "0.94-0.97 / 0.92-0.95",
 }
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry(o, seed) for o in OBJECTIVES]
+
+
+def add_arguments(parser) -> None:
+    """The options beyond every study's."""
+    parser.add_argument("--data", default=DEFAULT_DATA)
+    parser.add_argument("--steps", type=int, default=None, help="override TrainConfig.steps")
+    parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy every checkpoint (float16) to minipusht/checkpoints/",
+    )
+
+
+def cli(args) -> None:
+    run(
+        seeds=tuple(args.seeds),
+        episodes=args.episodes,
+        dataset=args.data,
+        steps=args.steps,
+        ship=args.ship,
+        jobs=args.jobs,
+        progress=not args.quiet,
+        out_dir=args.out,
+    )
 
 
 def _config(objective: str, steps: int | None) -> TrainConfig:
@@ -77,7 +117,7 @@ def run(
     episodes: int = 100,
     dataset: str = DEFAULT_DATA,
     steps: int | None = None,
-    out_dir: Path = OUTPUTS_DIR / "p1",
+    out_dir: Path | None = None,
     ship: bool = False,
     jobs: int = 1,
     progress: bool = True,
@@ -87,6 +127,7 @@ def run(
     ``jobs > 1`` runs that many (objective, seed) pairs at once in worker processes with one
     torch thread each (training times in the CSV are then per process, on a shared CPU).
     """
+    out_dir = resolve_out("p1", out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     threads = 1 if jobs > 1 else None
@@ -194,50 +235,3 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def filmstrip(
-    films: dict[str, list[np.ndarray]], path: Path, columns: int = 6, every: int = 2
-) -> None:
-    """One row per objective: frames evenly spaced from the first to the last step
-    (``every``: env steps between recorded frames)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if not films:
-        return
-    fig, axes = plt.subplots(len(films), columns, figsize=(1.6 * columns, 1.7 * len(films)))
-    axes = np.atleast_2d(axes)
-    for row, (name, frames) in enumerate(films.items()):
-        picks = np.linspace(0, len(frames) - 1, columns).round().astype(int)
-        for col, k in enumerate(picks):
-            ax = axes[row, col]
-            ax.imshow(frames[k])
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(f"step {k * every}", fontsize=7)
-            if col == 0:
-                ax.set_ylabel(name.replace("_", "\n"), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def rollout_gif(films: dict[str, list[np.ndarray]], path: Path, size: int = 128) -> None:
-    """Side-by-side GIF of the recorded episodes (each holds its last frame once finished)."""
-    from PIL import Image  # a matplotlib dependency
-
-    if not films:
-        return
-    length = max(len(f) for f in films.values())
-    step = max(length // 100, 1)
-    images = []
-    for t in range(0, length, step):
-        row = [frames[min(t, len(frames) - 1)] for frames in films.values()]
-        strip = np.concatenate(
-            [np.asarray(Image.fromarray(f).resize((size, size))) for f in row], axis=1
-        )
-        images.append(Image.fromarray(strip))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100 * step, loop=0)

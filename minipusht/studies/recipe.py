@@ -25,7 +25,19 @@ from dataclasses import replace
 from pathlib import Path
 
 from minipusht import report
-from minipusht.policy import TrainConfig
+from minipusht.policies.chunk import TrainConfig
+from minipusht.policies.training import flop_per_step
+from minipusht.studies.common import out_dir as resolve_out
+from toyexp import records
+
+CLAIMS = ()  # not a claim: the recipe every other study's policies are trained with
+SUMMARY = "the training-recipe search: score against training time, one knob at a time"
+DESCRIPTION = (
+    "Train every (knob, setting, objective) of the recipe search that is not yet in "
+    "OUT/recipe_runs.csv, with a learning curve of closed-loop score; write recipe_runs.csv, "
+    "recipe.csv and recipe.png to --out (default outputs/minipusht/recipe; the committed search "
+    "is minipusht/results)."
+)
 
 # The TrainConfig default before this search (the default now is the search's outcome).
 BASE = TrainConfig(obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,
@@ -161,7 +173,7 @@ def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,), settings=None) -> list[d
 
 
 def _score(policy, nfe=None) -> dict:
-    from minipusht.train_eval import evaluate
+    from minipusht.policies.evaluation import evaluate  # looked up per call (tests patch it)
 
     r = evaluate(policy, EPISODES, seed=0, nfe=nfe, progress=False)
     return {
@@ -169,28 +181,6 @@ def _score(policy, nfe=None) -> dict:
         "success": round(r["success"], 4),
         "episode_steps": round(float(r["steps"].mean()), 1),
     }
-
-
-def flop_per_step(config: TrainConfig) -> int:
-    """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
-    batch, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the optimiser's
-    and the elementwise work are left out, a few per cent here)."""
-    import torch
-    from torch.utils.flop_counter import FlopCounterMode
-
-    from minipusht.policy import FEATURE_DIMS, ChunkPolicy
-    from toyexp import objectives
-
-    net = ChunkPolicy.build_net(config)
-    gen = torch.Generator().manual_seed(0)
-    obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
-    act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
-    with FlopCounterMode(display=False) as counter:
-        loss = objectives.get(config.objective).loss(
-            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs()
-        )
-        loss.backward()
-    return int(counter.get_total_flops())
 
 
 def _key(row: dict) -> tuple:
@@ -210,7 +200,7 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
     process has completed the run in the meantime."""
     import torch
 
-    from minipusht.train_eval import train
+    from minipusht.policies.training import train
 
     path = run["csv"]
     if path.exists() and _complete(report.read_csv(path), run):
@@ -242,12 +232,37 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
     return head | last, rows
 
 
+SEEDS, JOBS = (0,), 2  # the command's defaults
+
+
+def add_arguments(parser) -> None:
+    """The options beyond every study's (``--out``, ``--seeds``, ``--jobs``, ``--quiet``)."""
+    parser.add_argument("--knobs", nargs="+", choices=list(KNOBS), default=None)
+    parser.add_argument("--settings", nargs="+", default=None, help="only these settings' labels")
+    parser.add_argument("--objectives", nargs="+", choices=OBJECTIVES, default=OBJECTIVES)
+    parser.add_argument(
+        "--table", action="store_true", help="only print OUT's results as a markdown table"
+    )
+
+
+def cli(args) -> bool:
+    """Run the search, or with ``--table`` print the results; False when nothing ran."""
+    if args.table:
+        path = resolve_out("recipe", args.out) / "recipe_runs.csv"
+        if not path.exists():
+            raise FileNotFoundError(f"no recipe results at {path}")
+        print(table(report.read_csv(path)))
+        return False
+    run(args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out, args.settings)
+    return True
+
+
 def run(
     knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None, settings=None
 ) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
     hold to its last step yet."""
-    out_dir = Path(out_dir or report.OUTPUTS_DIR / "recipe")
+    out_dir = resolve_out("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
     rows = report.read_csv(path) if path.exists() else []
     todo = [
@@ -279,30 +294,14 @@ def run(
 
 
 def _drop(path: Path, key: tuple) -> None:
-    """Remove the rows of ``key`` from the CSV at ``path`` (under the file lock)."""
-    import fcntl
-
-    if not path.exists():
-        return
-    with open(path.with_name(path.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        rows = report.read_csv(path)
-        kept = [r for r in rows if _key(r) != key]
-        if len(kept) != len(rows):
-            report.write_csv(path, kept)
+    """Remove the rows of ``key`` from the CSV at ``path`` (under its lock)."""
+    records.rewrite_csv(path, lambda rows: [r for r in rows if _key(r) != key])
 
 
 def _append(path: Path, new: list[dict]) -> list[dict]:
-    """Add ``new`` rows to the CSV at ``path`` under a file lock (several ``recipe`` processes
-    may share one results folder) and return all its rows."""
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        rows = (report.read_csv(path) if path.exists() else []) + new
-        report.write_csv(path, rows)
-    return rows
+    """Add ``new`` rows to the CSV at ``path`` under its lock (several ``recipe`` processes may
+    share one results folder) and return all its rows."""
+    return records.rewrite_csv(path, lambda rows: rows + new)
 
 
 def table(rows: list[dict]) -> str:

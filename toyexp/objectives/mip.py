@@ -69,7 +69,7 @@ def sample(
 ):
     """a0 = pi(o, 0, 0); a = pi(o, t* a0 + (1 - t*) z, t*) with z = 0 by default.
 
-    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    ``perturb`` (for studies, e.g. ``minipusht.studies.stabilise``): a callable applied to the first
     pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)

@@ -80,7 +80,7 @@ def sample(
 ):
     """p = pi(o, 0, 0); a = pi(o, t* p, t*); ``nfe = 1`` returns the unsupervised p.
 
-    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    ``perturb`` (for studies, e.g. ``minipusht.studies.stabilise``): a callable applied to the first
     pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)

@@ -86,7 +86,7 @@ def sample(
 ):
     """Main: pi(o, t* a0, t*); appendix: pi(o, p, t*); ``nfe = 1`` returns the first pass.
 
-    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    ``perturb`` (for studies, e.g. ``minipusht.studies.stabilise``): a callable applied to the first
     pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)

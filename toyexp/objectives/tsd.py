@@ -95,7 +95,7 @@ def sample(
 ):
     """Two passes sharing one z; see the module docstring for each variant's second input.
 
-    ``perturb`` (for studies, e.g. ``minipusht.manifold``): a callable applied to the first
+    ``perturb`` (for studies, e.g. ``minipusht.studies.stabilise``): a callable applied to the first
     pass's output before anything uses it (the second pass, or the ``nfe = 1`` read-out).
     """
     nfe = choose(NAME, "nfe", nfe, DEFAULT_NFE, VALID_NFE)

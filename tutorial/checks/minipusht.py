@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 
 from minipusht import ENV_ID
-from minipusht.policy import TrainConfig, make_samples
-from minipusht.train_eval import evaluate
+from minipusht.policies.chunk import TrainConfig, make_samples
+from minipusht.policies.evaluation import evaluate
 
 
 def _toy_episode(seed: int, steps: int):
@@ -40,8 +40,8 @@ def check_rollout(student_rollout, policy) -> None:
     """``student_rollout(policy, env, reset_seed, n_action)`` -> ``(success, steps)`` for one
     closed-loop episode: re-plan every ``n_action`` steps from the last ``n_obs`` states, execute
     the first ``n_action`` actions of the chunk (clipped to [0, 512]), stop when the episode ends.
-    Compared with ``minipusht.train_eval.evaluate`` on the same initial states (``policy`` must be
-    deterministic: regression or MIP)."""
+    Compared with ``minipusht.policies.evaluation.evaluate`` on the same initial states
+    (``policy`` must be deterministic: regression or MIP)."""
     env = gym.make(ENV_ID)
     for reset_seed, n_action in ((11, 8), (12, 4)):
         got = student_rollout(policy, env, reset_seed, n_action)
@@ -64,7 +64,7 @@ def check_rollout(student_rollout, policy) -> None:
 def check_off_manifold_norm(student_off_manifold_norm) -> None:
     """``student_off_manifold_norm(pred (B, D), neighbours (B, k, D))`` -> ``(B,)``: the distance
     ``min_c ||pred - A c||`` of each prediction from the span of its ``k`` neighbour actions."""
-    from minipusht.probe import off_manifold_norm
+    from minipusht.policies.probe import off_manifold_norm
 
     rng = np.random.default_rng(0)
     for b, k, d in ((4, 3, 8), (6, 1, 5), (3, 4, 32)):
@@ -87,7 +87,7 @@ def check_finite_difference_constant(student_constant) -> None:
     """``student_constant(a_nominal (S, A), a_pert (S, P, A), o_nominal (S, D), o_pert (S, P, D))``
     -> float: per state the largest ``||a_i - a|| / ||o_i - o||`` over perturbations, averaged
     over states."""
-    from minipusht.lipschitz import finite_difference_constant
+    from minipusht.studies.lipschitz import finite_difference_constant
 
     rng = np.random.default_rng(1)
     s, p, a, d = 5, 7, 2, 6

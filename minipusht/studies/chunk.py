@@ -1,0 +1,39 @@
+"""Claim P4: chunk length matters more than the objective. Regression, flow and MIP with
+chunks of 1, 8, 16 and 32 actions (``zoo.HORIZONS``), executing half of each.
+
+    python -m minipusht chunk
+    python -m minipusht chunk --out minipusht/results   # the committed results (seed 0)
+
+Each policy keeps the P1 defaults but for its chunk length, on the P1 evaluation states.
+"""
+
+from __future__ import annotations
+
+from minipusht import report
+from minipusht.policies import zoo
+from minipusht.studies import common
+
+CLAIMS = ("P4",)
+SUMMARY = "chunk length 1, 8, 16, 32"
+PAPER = {}  # qualitative: success moves more with the chunk length than with the objective
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry(o, seed, horizon=h) for o in zoo.CORE for h in zoo.HORIZONS]
+
+
+def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+    out_dir = common.out_dir("chunk", out_dir)
+    entries = [e for s in seeds for e in needs(s)]
+    rows = common.evaluate_entries(
+        entries,
+        jobs,
+        episodes,
+        progress,
+        lambda e: {"method": e.config.objective, "horizon": e.config.horizon},
+    )
+    report.write_csv(out_dir / "chunk_runs.csv", rows)
+    summary = report.mean_std(rows, ("method", "horizon"), ("success", "score"))
+    report.write_csv(out_dir / "chunk.csv", summary)
+    common.horizon_lines(summary, out_dir / "chunk.png", "chunk length", zoo.CORE)
+    return rows

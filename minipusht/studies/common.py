@@ -1,0 +1,99 @@
+"""What several studies share: where results go, closed-loop rows over zoo entries, and the
+two plots of success and score (bars per label, lines over the chunk length).
+
+Every policy is evaluated on the P1 evaluation states (``evaluate(policy, episodes, seed=0)``);
+success rates carry the std over seeds, or with one seed the binomial standard error over
+episodes (``report.mean_std``). Chunked policies execute half their chunk before re-planning
+(8 of 16, Diffusion Policy's ratio; 1 of 1).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from minipusht import report
+from minipusht.policies import Policy, zoo
+from minipusht.policies.evaluation import evaluate
+
+
+def out_dir(name: str, out: str | Path | None = None) -> Path:
+    """Where study ``name`` writes: ``out`` when given, else ``outputs/minipusht/<name>/``
+    (the committed ``minipusht/results`` only when named explicitly)."""
+    return Path(out) if out is not None else report.OUTPUTS_DIR / name
+
+
+def n_action(horizon: int) -> int:
+    return max(1, horizon // 2)
+
+
+def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
+    """Success (with its binomial s.e.) and mean max score over the P1 evaluation states."""
+    r = evaluate(policy, episodes, seed=0, n_action=n_action(policy.horizon), progress=False,
+                 **kwargs)  # fmt: skip
+    return report.outcome(r, episodes)
+
+
+def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list[dict]:
+    """Train what is missing of ``entries`` (``zoo.prepare``), then one closed-loop row per
+    entry and evaluation: ``key(entry)`` -> its label columns; ``evals(entry)`` -> a list of
+    (extra columns, ``evaluate`` kwargs), default one plain evaluation."""
+    zoo.prepare(entries, jobs, progress)
+    rows = []
+    for e in entries:
+        policy = zoo.load(e)
+        for extra, kwargs in evals(e) if evals else [({}, {})]:
+            rows.append(key(e) | extra | {"seed": e.seed} | closed_loop(policy, episodes, **kwargs))
+            print(rows[-1], flush=True)
+    return rows
+
+
+def method_label(e: zoo.Entry) -> str:
+    """``objective`` or ``objective[variant]``."""
+    return e.config.objective + (f"[{e.config.variant}]" if e.config.variant else "")
+
+
+def outcome_bars(summary, rows, label_key, path, title, paper=None) -> None:
+    """Success and score bars per label, one dot per seed when there are several; ``paper``
+    (label -> success) drawn as red ticks where it is a number."""
+    labels = [str(s[label_key]) for s in summary]
+    several = len(rows) > len(summary)
+    fig, axes = report.figure(1, 2, figsize=(max(8, 0.9 * len(labels) + 3), 3.6))
+    for ax, value in zip(axes, ("success", "score"), strict=True):
+        report.bars(ax, labels, summary, value, rows if several else None, label_key)
+        ax.set_title(f"{title}: {value}", fontsize=9)
+        ax.set_ylim(0, 1.05)
+    for i, label in enumerate(labels):
+        if paper and isinstance(paper.get(label), float):
+            axes[0].plot(i, paper[label], "r_", ms=14, mew=2)
+    if paper:
+        axes[0].plot([], [], "r_", ms=10, mew=2, label="paper (Tool-Hang)")
+        axes[0].legend(fontsize=7)
+    report.save(fig, path)
+
+
+def horizon_lines(summary, path, title, methods) -> None:
+    """Success and score against the chunk length (``zoo.HORIZONS``), one line per method."""
+    fig, axes = report.figure(1, 2, figsize=(9, 3.4))
+    for ax, value in zip(axes, ("success", "score"), strict=True):
+        for m in methods:
+            mine = [s for s in summary if s["method"] == m]
+            ax.errorbar(
+                [s["horizon"] for s in mine],
+                [s[f"{value}_mean"] for s in mine],
+                [s[f"{value}_std"] for s in mine],
+                fmt="-o",
+                ms=4,
+                capsize=2,
+                label=m,
+            )
+        ax.set(
+            xscale="log",
+            xticks=zoo.HORIZONS,
+            xticklabels=[str(h) for h in zoo.HORIZONS],
+            xlabel="chunk length (executes half, at least 1)",
+            ylim=(0, 1.05),
+        )
+        ax.set_title(f"{title}: {value}", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    report.save(fig, path)

@@ -1,0 +1,58 @@
+"""Claim M1 (Section 3.1, "multimodality is not the answer", evidence B): flow evaluated with
+z = 0, with z ~ N(0, I) and with the mean over 64 z performs about the same.
+
+    python -m minipusht mean_action
+    python -m minipusht mean_action --seeds 0 1 2 --out minipusht/results   # the committed results
+
+The P1 flow policy (9 Euler steps) per noise mode, on the P1 evaluation states.
+"""
+
+from __future__ import annotations
+
+from minipusht import report
+from minipusht.policies import zoo
+from minipusht.policies.evaluation import evaluate
+from minipusht.studies.common import out_dir as resolve_out
+
+CLAIMS = ("M1",)
+SUMMARY = "flow at z = 0, z ~ N, mean over 64 z"
+NOISE_MODES = ("zero", "gaussian", "mean")
+PAPER = {"zero": 0.97, "gaussian": 0.97, "mean": 0.95}  # Push-T, Table B
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry("flow", seed)]
+
+
+def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+    """Closed-loop success and score of the flow policy per noise mode (9 Euler steps)."""
+    out_dir = resolve_out("mean_action", out_dir)
+    entries = [e for s in seeds for e in needs(s)]
+    zoo.prepare(entries, jobs, progress)
+    rows = []
+    for e in entries:
+        policy = zoo.load(e)
+        for noise in NOISE_MODES:
+            r = evaluate(policy, episodes, seed=0, noise=noise, progress=False)
+            rows.append(
+                {
+                    "noise": noise,
+                    "seed": e.seed,
+                    **report.outcome(r, episodes),
+                }
+            )
+            print(rows[-1], flush=True)
+    summary = report.mean_std(rows, ("noise",), ("success", "score"))
+    for s in summary:
+        s["paper_success"] = PAPER[s["noise"]]
+    report.write_csv(out_dir / "mean_action_runs.csv", rows)
+    report.write_csv(out_dir / "mean_action.csv", summary)
+    fig, axes = report.figure(1, 2, figsize=(8, 3.2), sharey=True)
+    for ax, value in zip(axes, ("success", "score"), strict=True):
+        report.bars(ax, list(NOISE_MODES), summary, value, rows, "noise")
+        ax.set_title(f"flow, 9 Euler steps: {value}", fontsize=9)
+    axes[0].plot(range(3), [PAPER[n] for n in NOISE_MODES], "r_", ms=18, mew=2, label="paper")
+    axes[0].legend(fontsize=7)
+    axes[0].set_ylim(0, 1.05)
+    report.save(fig, out_dir / "mean_action.png")
+    return rows

@@ -1,0 +1,42 @@
+"""Claim P5: dataset quality. Regression, flow and MIP on 200 demonstrations of each expert
+style (deterministic, multimodal, noisy, delayed; ``minipusht/expert.py``).
+
+    python -m minipusht quality
+    python -m minipusht quality --out minipusht/results   # the committed results (seed 0)
+
+Each policy keeps the P1 defaults but for its data, on the P1 evaluation states (``common``).
+"""
+
+from __future__ import annotations
+
+from minipusht import report
+from minipusht.policies import zoo
+from minipusht.studies import common
+
+CLAIMS = ("P5",)
+SUMMARY = "dataset quality (four expert styles)"
+PAPER = {}  # qualitative: GCPs stay above regression as quality falls, though they lose more
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry(o, seed, d) for d in zoo.QUALITY_DATA.values() for o in zoo.CORE]
+
+
+def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+    out_dir = common.out_dir("quality", out_dir)
+    styles = {v: k for k, v in zoo.QUALITY_DATA.items()}
+    entries = [e for s in seeds for e in needs(s)]
+    rows = common.evaluate_entries(
+        entries,
+        jobs,
+        episodes,
+        progress,
+        lambda e: {"label": f"{e.config.objective} {styles[e.dataset]}"},
+    )
+    report.write_csv(out_dir / "quality_runs.csv", rows)
+    summary = report.mean_std(rows, ("label",), ("success", "score"))
+    report.write_csv(out_dir / "quality.csv", summary)
+    common.outcome_bars(
+        summary, rows, "label", out_dir / "quality.png", "expert style (200 demos each)"
+    )
+    return rows
