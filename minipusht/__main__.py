@@ -12,6 +12,7 @@ from pathlib import Path
 
 from minipusht import studies
 from minipusht.expert import STYLES
+from toyexp import records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -176,12 +177,14 @@ def _eval(args: argparse.Namespace) -> None:
 
 
 def _study(args: argparse.Namespace) -> None:
-    """Run one study: its ``cli`` hook if it has one, else its ``run``."""
+    """Run one study (its ``cli`` hook if it has one, else its ``run``), then record the
+    command line, seeds, git commit and wall time in ``<command>_run.txt`` beside its
+    results."""
     _threads(args)
     module = studies.get(args.command)
     start = time.perf_counter()
     if hasattr(module, "cli"):
-        module.cli(args)
+        wrote = module.cli(args) is not False
     else:
         module.run(
             seeds=tuple(args.seeds),
@@ -190,7 +193,17 @@ def _study(args: argparse.Namespace) -> None:
             out_dir=args.out,
             progress=not args.quiet,
         )
-    print(f"{args.command}: {time.perf_counter() - start:.0f} s")
+        wrote = True
+    wall = time.perf_counter() - start
+    if wrote:
+        records.write_run_txt(
+            out_dir_of(args),
+            ["python", "-m", "minipusht", *args.argv],
+            f"seeds {' '.join(map(str, args.seeds))}",
+            f"wall time {wall:.0f} s ({wall / 60:.1f} min)",
+            name=f"{args.command}_run.txt",
+        )
+    print(f"{args.command}: {wall:.0f} s")
 
 
 def _zoo(args: argparse.Namespace) -> None:
@@ -345,6 +358,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = argv
     if getattr(args, "episodes", 1) < 1:
         parser.error("--episodes must be positive")
     if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():

@@ -248,3 +248,51 @@ def test_knn_study_writes_its_results(tmp_path, monkeypatch):
     rows = knn.run(episodes=3, out_dir=tmp_path, progress=False)
     assert rows[0]["horizon"] == 8 and 0 <= rows[0]["success"] <= 1
     assert (tmp_path / "knn.png").exists()
+
+
+@pytest.mark.parametrize("name", studies.NAMES)
+def test_a_default_study_run_cannot_write_into_the_committed_results(name, monkeypatch):
+    """Unless told ``--out``, every study writes to outputs/minipusht/<name>/: the committed
+    minipusht/results changes only when named. Checked both ways in, the command line and a
+    plain ``run()``, at the point where the study resolves its folder (nothing runs)."""
+    from minipusht.__main__ import build_parser, out_dir_of
+    from minipusht.studies import common
+
+    expected = (report.OUTPUTS_DIR / name).resolve()
+    committed = report.RESULTS_DIR.resolve()
+    args = build_parser().parse_args([name])
+    assert out_dir_of(args).resolve() == expected
+    given = build_parser().parse_args([name, "--out", str(report.RESULTS_DIR)])
+    assert out_dir_of(given).resolve() == committed  # the explicit way in still works
+
+    class Resolved(Exception):
+        pass
+
+    def stop(study, out=None):
+        raise Resolved(study, resolve(study, out))
+
+    def no_training(*args, **kwargs):
+        raise AssertionError(f"{name} trains or loads before it resolves its results folder")
+
+    resolve = common.out_dir
+    monkeypatch.setattr(common, "out_dir", stop)
+    monkeypatch.setattr(zoo, "prepare", no_training)
+    monkeypatch.setattr(zoo, "load", no_training)
+    monkeypatch.setattr(studies.get("p1"), "train", no_training)
+    with pytest.raises(Resolved) as got:
+        studies.get(name).run()
+    study, path = got.value.args
+    assert study == name
+    assert path.resolve() == expected and not path.resolve().is_relative_to(committed)
+
+
+def test_a_study_command_records_its_run_beside_its_results(tmp_path, monkeypatch, capsys):
+    from minipusht.__main__ import main
+
+    monkeypatch.setattr(zoo, "HORIZONS", (8,))
+    main(["knn", "--episodes", "1", "--out", str(tmp_path), "--quiet"])
+    lines = (tmp_path / "knn_run.txt").read_text().splitlines()
+    assert lines[0] == f"python -m minipusht knn --episodes 1 --out {tmp_path} --quiet"
+    assert lines[1].startswith("git commit ") and lines[2] == "seeds 0"
+    assert lines[3].startswith("wall time ")
+    assert {"knn.csv", "knn_runs.csv", "knn.png"} <= {p.name for p in tmp_path.iterdir()}

@@ -17,7 +17,7 @@ import torch
 from minipusht import MAX_EPISODE_STEPS, report
 from minipusht.policies import Policy, probe, zoo
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("M3",)
 SUMMARY = "flow samples and MC Q at critical states"
@@ -100,7 +100,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     ``N_SAMPLES`` sampled chunks, their 2-means split (separation = centre distance over the
     mean within-cluster distance, beside a Gaussian of the same covariance) and the Q gap
     between the two clusters in units of Q's std."""
-    out_dir = resolve_out("clusters", out_dir)
+    out_dir = common.out_dir("clusters", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     rows, panels = [], []

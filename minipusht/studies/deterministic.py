@@ -18,7 +18,7 @@ from minipusht.env import coverage_of_pose
 from minipusht.policies import zoo
 from minipusht.policies.evaluation import evaluate
 from minipusht.policies.training import CACHE_DIR
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("M2",)
 SUMMARY = "z = 0 relabelling; data styles"
@@ -68,7 +68,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     """M2 as printed when the z = 0 flow succeeds often enough; always its analogue here: the
     flow-minus-regression gap on the multimodal expert's data vs the deterministic expert's
     (200 demonstrations each, the same initial states)."""
-    out_dir = resolve_out("deterministic", out_dir)
+    out_dir = common.out_dir("deterministic", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     rows = []

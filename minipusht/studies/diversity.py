@@ -17,7 +17,7 @@ from minipusht import ENV_ID, data, report
 from minipusht.expert import Expert, run_episode
 from minipusht.policies import zoo
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("D1",)
 SUMMARY = "which way rollouts go around the T"
@@ -60,7 +60,7 @@ def expert_trajectories(style: str, reset_seeds: list[int]) -> list[np.ndarray]:
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     """Route histograms over the same ``episodes`` initial states: the multimodal expert, and
     regression, MIP, flow at z = 0 and flow with z ~ N(0, I) trained on its 200 demos."""
-    out_dir = resolve_out("diversity", out_dir)
+    out_dir = common.out_dir("diversity", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     reset_seeds = data.eval_reset_seeds(0, episodes)

@@ -30,7 +30,7 @@ import torch
 
 from minipusht import report
 from minipusht.policies import probe, zoo
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("E3",)
 SUMMARY = "policy Lipschitz constants at critical states"
@@ -95,7 +95,7 @@ def run(
     progress: bool = True,
 ) -> list:
     """Every figure per (method, seed, eps); ``episodes`` is unused (no closed loop here)."""
-    out_dir = resolve_out("lipschitz", out_dir)
+    out_dir = common.out_dir("lipschitz", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     demos = probe.Demos.of(entries[0].dataset)

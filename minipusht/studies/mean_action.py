@@ -12,7 +12,7 @@ from __future__ import annotations
 from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("M1",)
 SUMMARY = "flow at z = 0, z ~ N, mean over 64 z"
@@ -26,7 +26,7 @@ def needs(seed: int) -> list[zoo.Entry]:
 
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     """Closed-loop success and score of the flow policy per noise mode (9 Euler steps)."""
-    out_dir = resolve_out("mean_action", out_dir)
+    out_dir = common.out_dir("mean_action", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     rows = []

@@ -25,7 +25,7 @@ from minipusht import report
 from minipusht.env import draw_scene
 from minipusht.policies import probe, zoo
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("C2", "A2", "P2")
 SUMMARY = "function evaluations"
@@ -59,7 +59,7 @@ def waypoints_inside_t(policy, demos: probe.Demos, nfe=None, seed: int = 0) -> f
 
 
 def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=True) -> list[dict]:
-    out_dir = resolve_out("nfe", out_dir)
+    out_dir = common.out_dir("nfe", out_dir)
     entries = [e for s in seeds for e in needs(s) + [zoo.entry("regression", s)]]
     zoo.prepare(entries, jobs, progress)
     val = probe.validation_demos(probe.Demos.of(entries[0].dataset))

@@ -20,7 +20,7 @@ import torch
 from minipusht import report
 from minipusht.policies import probe, zoo
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("A1", "A2")
 SUMMARY = "off-manifold norm, validation MSE"
@@ -41,7 +41,7 @@ def needs(seed: int) -> list[zoo.Entry]:
 
 
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
-    out_dir = resolve_out("off_manifold", out_dir)
+    out_dir = common.out_dir("off_manifold", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     demos = probe.Demos.of(entries[0].dataset)

@@ -35,7 +35,7 @@ from minipusht.policies.evaluation import evaluate
 from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
 from minipusht.report import write_csv
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("P1",)
 SUMMARY = "regression, flow, MIP, straight flow, residual regression x 3 seeds"
@@ -127,7 +127,7 @@ def run(
     ``jobs > 1`` runs that many (objective, seed) pairs at once in worker processes with one
     torch thread each (training times in the CSV are then per process, on a shared CPU).
     """
-    out_dir = resolve_out("p1", out_dir)
+    out_dir = common.out_dir("p1", out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     threads = 1 if jobs > 1 else None

@@ -27,7 +27,7 @@ from pathlib import Path
 from minipusht import report
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import flop_per_step
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 from toyexp import records
 
 CLAIMS = ()  # not a claim: the recipe every other study's policies are trained with
@@ -248,7 +248,7 @@ def add_arguments(parser) -> None:
 def cli(args) -> bool:
     """Run the search, or with ``--table`` print the results; False when nothing ran."""
     if args.table:
-        path = resolve_out("recipe", args.out) / "recipe_runs.csv"
+        path = common.out_dir("recipe", args.out) / "recipe_runs.csv"
         if not path.exists():
             raise FileNotFoundError(f"no recipe results at {path}")
         print(table(report.read_csv(path)))
@@ -262,7 +262,7 @@ def run(
 ) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
     hold to its last step yet."""
-    out_dir = resolve_out("recipe", out_dir)
+    out_dir = common.out_dir("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
     rows = report.read_csv(path) if path.exists() else []
     todo = [

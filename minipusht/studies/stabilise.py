@@ -20,7 +20,7 @@ from minipusht import report
 from minipusht.policies import probe, zoo
 from minipusht.policies.chunk import ChunkPolicy
 from minipusht.policies.evaluation import evaluate
-from minipusht.studies.common import out_dir as resolve_out
+from minipusht.studies import common
 
 CLAIMS = ("A4",)
 SUMMARY = "perturbed first pass, RR vs MIP vs TSD"
@@ -79,7 +79,7 @@ class PerturbedFirstPass:
 
 @torch.no_grad()
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
-    out_dir = resolve_out("stabilise", out_dir)
+    out_dir = common.out_dir("stabilise", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
     val = probe.validation_demos(probe.Demos.of(entries[0].dataset))
