@@ -9,7 +9,6 @@ Each policy keeps the P1 defaults but for its chunk length, on the P1 evaluation
 
 from __future__ import annotations
 
-from minipusht import report
 from minipusht.policies import zoo
 from minipusht.studies import common
 
@@ -25,15 +24,11 @@ def needs(seed: int) -> list[zoo.Entry]:
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("chunk", out_dir)
     entries = [e for s in seeds for e in needs(s)]
-    rows = common.evaluate_entries(
-        entries,
-        jobs,
-        episodes,
-        progress,
-        lambda e: {"method": e.config.objective, "horizon": e.config.horizon},
-    )
-    report.write_csv(out_dir / "chunk_runs.csv", rows)
-    summary = report.mean_std(rows, ("method", "horizon"), ("success", "score"))
-    report.write_csv(out_dir / "chunk.csv", summary)
+
+    def key(e):
+        return {"method": e.config.objective, "horizon": e.config.horizon}
+
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
+    summary = common.write_tables("chunk", rows, out_dir, ("method", "horizon"))
     common.horizon_lines(summary, out_dir / "chunk.png", "chunk length", zoo.CORE)
     return rows

@@ -47,6 +47,15 @@ def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list
     return rows
 
 
+def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]) -> list[dict]:
+    """``<name>_runs.csv`` (the rows) and ``<name>.csv`` (success and score, mean ± std per
+    group of ``by``) in ``out_dir``; returns the summary."""
+    report.write_csv(out_dir / f"{name}_runs.csv", rows)
+    summary = report.mean_std(rows, by, ("success", "score"))
+    report.write_csv(out_dir / f"{name}.csv", summary)
+    return summary
+
+
 def method_label(e: zoo.Entry) -> str:
     """``objective`` or ``objective[variant]``."""
     return e.config.objective + (f"[{e.config.variant}]" if e.config.variant else "")

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-from minipusht import report
 from minipusht.policies import probe, zoo
 from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
 from minipusht.policies.training import DEFAULT_DATA
@@ -35,8 +34,6 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             | common.closed_loop(policy, episodes)
         )
         print(rows[-1], flush=True)
-    report.write_csv(out_dir / "knn_runs.csv", rows)
-    summary = report.mean_std(rows, ("method", "horizon"), ("success", "score"))
-    report.write_csv(out_dir / "knn.csv", summary)
+    summary = common.write_tables("knn", rows, out_dir, ("method", "horizon"))
     common.horizon_lines(summary, out_dir / "knn.png", "nearest-neighbour policy", ["knn (k=5)"])
     return rows

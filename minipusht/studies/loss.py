@@ -8,7 +8,6 @@ Each policy keeps the P1 defaults but for its norm, on the P1 evaluation states 
 
 from __future__ import annotations
 
-from minipusht import report
 from minipusht.policies import zoo
 from minipusht.studies import common
 
@@ -24,15 +23,11 @@ def needs(seed: int) -> list[zoo.Entry]:
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("loss", out_dir)
     entries = [e for s in seeds for e in needs(s)]
-    rows = common.evaluate_entries(
-        entries,
-        jobs,
-        episodes,
-        progress,
-        lambda e: {"label": f"{e.config.objective} {e.config.loss.upper()}"},
-    )
-    report.write_csv(out_dir / "loss_runs.csv", rows)
-    summary = report.mean_std(rows, ("label",), ("success", "score"))
-    report.write_csv(out_dir / "loss.csv", summary)
+
+    def key(e):
+        return {"label": f"{e.config.objective} {e.config.loss.upper()}"}
+
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
+    summary = common.write_tables("loss", rows, out_dir, ("label",))
     common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss")
     return rows

@@ -34,9 +34,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     rows = common.evaluate_entries(
         entries, jobs, episodes, progress, lambda e: {"method": common.method_label(e)}, evals
     )
-    report.write_csv(out_dir / "precision_runs.csv", rows)
-    summary = report.mean_std(rows, ("method", "threshold"), ("success", "score"))
-    report.write_csv(out_dir / "precision.csv", summary)
+    summary = common.write_tables("precision", rows, out_dir, ("method", "threshold"))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     fig, ax = report.figure(figsize=(max(8, 0.9 * len(methods) + 3), 3.6))
     width = 0.8 / len(THRESHOLDS)

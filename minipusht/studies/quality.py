@@ -9,7 +9,6 @@ Each policy keeps the P1 defaults but for its data, on the P1 evaluation states 
 
 from __future__ import annotations
 
-from minipusht import report
 from minipusht.policies import zoo
 from minipusht.studies import common
 
@@ -26,16 +25,12 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("quality", out_dir)
     styles = {v: k for k, v in zoo.QUALITY_DATA.items()}
     entries = [e for s in seeds for e in needs(s)]
-    rows = common.evaluate_entries(
-        entries,
-        jobs,
-        episodes,
-        progress,
-        lambda e: {"label": f"{e.config.objective} {styles[e.dataset]}"},
-    )
-    report.write_csv(out_dir / "quality_runs.csv", rows)
-    summary = report.mean_std(rows, ("label",), ("success", "score"))
-    report.write_csv(out_dir / "quality.csv", summary)
+
+    def key(e):
+        return {"label": f"{e.config.objective} {styles[e.dataset]}"}
+
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
+    summary = common.write_tables("quality", rows, out_dir, ("label",))
     common.outcome_bars(
         summary, rows, "label", out_dir / "quality.png", "expert style (200 demos each)"
     )
