@@ -23,6 +23,8 @@ demonstrations much easier to fit (measured: see ``minipusht/results/README.md``
 Styles: "deterministic" (ties broken by a fixed order); "multimodal" (chooses at random among
 near-equally good contacts and approach paths, e.g. which side of the T to go around);
 "noisy" (Gaussian noise on every action); "delayed" (random pauses, holding position).
+The geometry it plans with (distances to the T, candidate contacts, waypoints, pursuit) is in
+``expert_geometry.py``.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from minipusht import expert_geometry as geometry
 from minipusht.env import (
     AGENT_RADIUS,
     BLOCK_MASS,
@@ -72,127 +75,6 @@ class ExpertConfig:
     pause_max: int = 6  # delayed: a pause lasts 1..pause_max steps
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-def _point_rect_dist(x: float, y: float, rect) -> float:
-    x0, x1, y0, y1 = rect
-    dx = max(x0 - x, 0.0, x - x1)
-    dy = max(y0 - y, 0.0, y - y1)
-    return math.hypot(dx, dy)
-
-
-def _point_seg_dist(px, py, ax, ay, bx, by) -> float:
-    ux, uy = bx - ax, by - ay
-    den = ux * ux + uy * uy
-    t = 0.0 if den == 0.0 else min(max(((px - ax) * ux + (py - ay) * uy) / den, 0.0), 1.0)
-    return math.hypot(px - ax - t * ux, py - ay - t * uy)
-
-
-def _seg_hits_rect(ax, ay, bx, by, rect) -> bool:
-    """Liang-Barsky: does the segment a-b meet the closed rectangle?"""
-    x0, x1, y0, y1 = rect
-    t0, t1 = 0.0, 1.0
-    dx, dy = bx - ax, by - ay
-    for p, q in ((-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)):
-        if p == 0.0:
-            if q < 0.0:
-                return False
-        else:
-            t = q / p
-            if p < 0.0:
-                t0 = max(t0, t)
-            else:
-                t1 = min(t1, t)
-            if t0 > t1:
-                return False
-    return True
-
-
-def _seg_rect_dist(ax, ay, bx, by, rect) -> float:
-    if _seg_hits_rect(ax, ay, bx, by, rect):
-        return 0.0
-    x0, x1, y0, y1 = rect
-    d = min(_point_rect_dist(ax, ay, rect), _point_rect_dist(bx, by, rect))
-    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
-        d = min(d, _point_seg_dist(cx, cy, ax, ay, bx, by))
-    return d
-
-
-def _seg_clear(a, b, radius: float) -> bool:
-    """True if segment a-b (block frame) stays at least ``radius`` from the T."""
-    return all(_seg_rect_dist(a[0], a[1], b[0], b[1], r) >= radius for r in BOX_RECTS)
-
-
-def _dist_to_t(x: float, y: float) -> float:
-    return min(_point_rect_dist(x, y, r) for r in BOX_RECTS)
-
-
-def _candidates(cfg: ExpertConfig):
-    """Candidate pushes in the block frame.
-
-    Returns (contact (K, 2), inward direction f (K, 2), agent centre at contact (K, 2),
-    standoff point (K, 2)). Contacts near the two concave corners are left out where the
-    agent (plus the travel clearance) would not fit.
-    """
-    ra = AGENT_RADIUS
-    keep = ra + cfg.clearance + 1.0  # standoff must be outside the inflated T
-    edges = []  # (x0, y0, x1, y1, outward normal)
-    edges.append((-60.0, 0.0, 60.0, 0.0, (0.0, -1.0)))  # bar bottom
-    edges.append((-60.0, 0.0, -60.0, 30.0, (-1.0, 0.0)))  # bar left
-    edges.append((60.0, 0.0, 60.0, 30.0, (1.0, 0.0)))  # bar right
-    edges.append((-60.0, 30.0, -15.0 - keep, 30.0, (0.0, 1.0)))  # bar top, left of the stem
-    edges.append((15.0 + keep, 30.0, 60.0, 30.0, (0.0, 1.0)))  # bar top, right of the stem
-    edges.append((-15.0, 30.0 + keep, -15.0, 120.0, (-1.0, 0.0)))  # stem left
-    edges.append((15.0, 30.0 + keep, 15.0, 120.0, (1.0, 0.0)))  # stem right
-    edges.append((-15.0, 120.0, 15.0, 120.0, (0.0, 1.0)))  # stem bottom
-    contacts, normals = [], []
-    for x0, y0, x1, y1, n in edges:
-        length = math.hypot(x1 - x0, y1 - y0)
-        k = max(int(length // cfg.edge_spacing), 1)
-        for i in range(k + 1):
-            t = i / k
-            contacts.append((x0 + t * (x1 - x0), y0 + t * (y1 - y0)))
-            normals.append(n)
-    corners = (  # convex corners and their two outward normals
-        ((-60.0, 0.0), (-1.0, 0.0), (0.0, -1.0)),
-        ((60.0, 0.0), (1.0, 0.0), (0.0, -1.0)),
-        ((-60.0, 30.0), (-1.0, 0.0), (0.0, 1.0)),
-        ((60.0, 30.0), (1.0, 0.0), (0.0, 1.0)),
-        ((-15.0, 120.0), (-1.0, 0.0), (0.0, 1.0)),
-        ((15.0, 120.0), (1.0, 0.0), (0.0, 1.0)),
-    )
-    for c, n1, n2 in corners:
-        for w in (0.25, 0.5, 0.75):
-            a = w * math.pi / 2
-            ca, sa = math.cos(a), math.sin(a)
-            contacts.append(c)
-            normals.append((ca * n1[0] + sa * n2[0], ca * n1[1] + sa * n2[1]))
-    contact = np.array(contacts)
-    normal = np.array(normals)
-    agent = contact + ra * normal
-    standoff = agent + cfg.standoff * normal
-    return contact, -normal, agent, standoff
-
-
-def _graph_nodes(cfg: ExpertConfig) -> np.ndarray:
-    """Waypoints around the T (block frame): offsets of its corners, outside the inflated T."""
-    d = AGENT_RADIUS + cfg.clearance + 1.5
-    return np.array(
-        [
-            (-60.0 - d, -d),
-            (60.0 + d, -d),
-            (60.0 + d, 30.0 + d),
-            (15.0 + d, 30.0 + d),
-            (15.0 + d, 120.0 + d),
-            (-15.0 - d, 120.0 + d),
-            (-15.0 - d, 30.0 + d),
-            (-60.0 - d, 30.0 + d),
-        ]
-    )
-
-
 class Expert:
     """Scripted Push-T expert. ``act(env)`` reads the true state from ``env.unwrapped``.
 
@@ -225,7 +107,7 @@ class Expert:
         self.cfg = config or ExpertConfig()
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        self.contact, self.force, self.agent_at, self.standoff = _candidates(self.cfg)
+        self.contact, self.force, self.agent_at, self.standoff = geometry.candidates(self.cfg)
         cog = np.array(block_center_of_gravity())
         self.cog = cog
         inertia = block_moment()
@@ -236,19 +118,19 @@ class Expert:
         self.twist_w = jn * m / inertia  # rotation per unit push
         lam = self.cfg.angle_scale**2
         self.twist_norm2 = (self.twist_v**2).sum(1) + lam * self.twist_w**2
-        self.nodes = _graph_nodes(self.cfg)
+        self.nodes = geometry.graph_nodes(self.cfg)
         # Visibility in the block frame does not depend on the pose: compute it once.
         radius = AGENT_RADIUS + self.cfg.clearance
         n = len(self.nodes)
         self.node_edges = np.full((n, n), np.inf)
         for i in range(n):
             for j in range(n):
-                if i != j and _seg_clear(self.nodes[i], self.nodes[j], radius):
+                if i != j and geometry.seg_clear(self.nodes[i], self.nodes[j], radius):
                     self.node_edges[i, j] = float(np.hypot(*(self.nodes[i] - self.nodes[j])))
         self.node_to_standoff = np.full((n, len(self.standoff)), np.inf)
         for i in range(n):
             for k, point in enumerate(self.standoff):
-                if _seg_clear(self.nodes[i], point, radius):
+                if geometry.seg_clear(self.nodes[i], point, radius):
                     self.node_to_standoff[i, k] = float(np.hypot(*(self.nodes[i] - point)))
         self.reset()
 
@@ -274,7 +156,7 @@ class Expert:
         cogx, cogy = self.cog
         ex = (gx + cg * cogx - sg * cogy) - (x + c * cogx - s * cogy)
         ey = (gy + sg * cogx + cg * cogy) - (y + s * cogx + c * cogy)
-        return c * ex + s * ey, -s * ex + c * ey, _wrap(ga - a)
+        return c * ex + s * ey, -s * ex + c * ey, geometry.wrap(ga - a)
 
     def _alignment(self, pose) -> tuple[np.ndarray, np.ndarray, float]:
         """cos^2 of each candidate's twist with the error, its optimal push length, sqrt(V)."""
@@ -288,7 +170,7 @@ class Expert:
     def _feasible(self, pose) -> np.ndarray:
         """Candidates whose agent contact and standoff positions lie inside the action box."""
         pts = np.concatenate([self.agent_at, self.standoff])
-        w = _to_world(pose, pts)
+        w = geometry.to_world(pose, pts)
         ok = np.all((w >= 1.0) & (w <= WORKSPACE - 1.0), axis=1)
         return ok[: len(self.agent_at)] & ok[len(self.agent_at) :]
 
@@ -303,14 +185,14 @@ class Expert:
         # From a start inside the clearance band (e.g. at a contact), allow first legs that
         # come no closer to the T than the start already is: the agent slides off sideways
         # instead of backing away against the direction it was pushing in.
-        start_radius = min(radius, _dist_to_t(*start) - 1.0)
-        world = _to_world(pose, self.nodes)
+        start_radius = min(radius, geometry.dist_to_t(*start) - 1.0)
+        world = geometry.to_world(pose, self.nodes)
         node_ok = np.all((world >= 0.0) & (world <= WORKSPACE), axis=1)
         n = len(self.nodes)
         dist = np.full(n, np.inf)
         prev = np.full(n, -1)
         for i in range(n):
-            if node_ok[i] and _seg_clear(start, self.nodes[i], start_radius):
+            if node_ok[i] and geometry.seg_clear(start, self.nodes[i], start_radius):
                 dist[i] = float(np.hypot(*(self.nodes[i] - start)))
         done = np.zeros(n, dtype=bool)
         for _ in range(n):
@@ -327,7 +209,7 @@ class Expert:
         best_node = np.argmin(via, axis=0)
         lengths = via[best_node, np.arange(len(targets))]
         direct = np.array(
-            [_seg_clear(start, self.standoff[k], start_radius) for k in targets], dtype=bool
+            [geometry.seg_clear(start, self.standoff[k], start_radius) for k in targets], dtype=bool
         )
         direct_len = np.hypot(*(self.standoff[targets] - start).T)
         use_direct = direct & (direct_len <= lengths)
@@ -347,7 +229,7 @@ class Expert:
     def _escape(self, agent_l: np.ndarray) -> np.ndarray:
         """A point just outside the inflated T, straight away from the nearest part of the T."""
         radius = AGENT_RADIUS + self.cfg.clearance + 1.0
-        d = _dist_to_t(*agent_l)
+        d = geometry.dist_to_t(*agent_l)
         if d >= radius:
             return agent_l
         best_r, best_q = None, None
@@ -390,12 +272,12 @@ class Expert:
 
     def _act(self, pose, agent: np.ndarray) -> np.ndarray:
         cfg = self.cfg
-        agent_l = _to_local(pose, agent[None])[0]
+        agent_l = geometry.to_local(pose, agent[None])[0]
         cos2, push_len, err = self._alignment(pose)
         feasible = self._feasible(pose)
         best = float(cos2[feasible].max()) if feasible.any() else 0.0
         # Push: the agent is at a contact (or on its approach line) that is still aligned.
-        on_line = _seg_dist_many(agent_l, self.standoff, self.agent_at) < cfg.line_tol
+        on_line = geometry.seg_dist_many(agent_l, self.standoff, self.agent_at) < cfg.line_tol
         keep = max(cfg.keep_cos2, cfg.keep_ratio * best)
         pushable = on_line & feasible & (cos2 >= keep) & (push_len >= cfg.stop_push)
         if pushable.any():
@@ -403,7 +285,7 @@ class Expert:
             self.target_k, self.pushing, self.route = k, True, None
             floor = min(cfg.lead_floor, cfg.lead_err * err)
             lead = min(max(cfg.lead * float(push_len[k]), floor), cfg.lead * cfg.max_push)
-            return _to_world(pose, (self.agent_at[k] + self.force[k] * lead)[None])[0]
+            return geometry.to_world(pose, (self.agent_at[k] + self.force[k] * lead)[None])[0]
         # Travel towards the best reachable well-aligned contact.
         self.pushing = False
         if self.route is not None and self.style == "multimodal":
@@ -416,14 +298,14 @@ class Expert:
                 eligible = np.flatnonzero(feasible & (cos2 > 0))
             if len(eligible) == 0:  # nothing to do from here: back off from the block
                 self.target_k = None
-                return _to_world(pose, self._escape(agent_l)[None])[0]
-            overlapping = _dist_to_t(*agent_l) < AGENT_RADIUS - 1.0
+                return geometry.to_world(pose, self._escape(agent_l)[None])[0]
+            overlapping = geometry.dist_to_t(*agent_l) < AGENT_RADIUS - 1.0
             start = self._escape(agent_l) if overlapping else agent_l
             lengths, waypoints = self._routes(pose, start, eligible)
             lengths = lengths + float(np.hypot(*(start - agent_l)))
             if not np.isfinite(lengths).any():
                 self.target_k = None
-                return _to_world(pose, start[None])[0]
+                return geometry.to_world(pose, start[None])[0]
             shortest = float(lengths.min())
             if self.style == "multimodal":
                 pool = np.flatnonzero(lengths <= cfg.path_ratio * shortest + 20.0)
@@ -439,54 +321,14 @@ class Expert:
         self.target_k = k
         while path and (
             np.hypot(*(path[0] - agent_l)) < cfg.waypoint_tol
-            or (len(path) > 1 and _passed(agent_l, path[0], path[1], cfg.waypoint_tol))
+            or (len(path) > 1 and geometry.passed(agent_l, path[0], path[1], cfg.waypoint_tol))
         ):
             path.pop(0)
         self.path = path
         if not path:  # at the standoff: go in along the approach line
             self.route = None
-            return _to_world(pose, self.agent_at[k][None])[0]
-        return _to_world(pose, _pursuit(agent_l, path, cfg.travel_step)[None])[0]
-
-
-def _seg_dist_many(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from point p (2,) to each segment a[i]-b[i] ((K, 2) arrays)."""
-    ab = b - a
-    t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
-    closest = a + t[:, None] * ab
-    return np.hypot(*(p - closest).T)
-
-
-def _passed(point: np.ndarray, a: np.ndarray, b: np.ndarray, tol: float) -> bool:
-    """True once ``point`` is on the segment a-b (within ``tol``), past waypoint ``a``."""
-    ahead = float(np.dot(point - a, b - a)) > 0.0
-    return ahead and _point_seg_dist(*point, *a, *b) < tol
-
-
-def _pursuit(start: np.ndarray, path: list[np.ndarray], distance: float) -> np.ndarray:
-    """The point ``distance`` along the polyline start -> path[0] -> path[1] ... (or its end)."""
-    here = start
-    for waypoint in path:
-        seg = waypoint - here
-        length = float(np.hypot(*seg))
-        if length >= distance:
-            return here + seg * (distance / length)
-        distance -= length
-        here = waypoint
-    return here
-
-
-def _to_world(pose, pts: np.ndarray) -> np.ndarray:
-    x, y, a = pose
-    c, s = math.cos(a), math.sin(a)
-    return np.stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]], 1)
-
-
-def _to_local(pose, pts: np.ndarray) -> np.ndarray:
-    x, y, a = pose
-    c, s = math.cos(a), math.sin(a)
-    dx, dy = pts[:, 0] - x, pts[:, 1] - y
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], 1)
+            return geometry.to_world(pose, self.agent_at[k][None])[0]
+        return geometry.to_world(pose, geometry.pursuit(agent_l, path, cfg.travel_step)[None])[0]
 
 
 def run_episode(env, expert: Expert, seed: int, max_steps: int | None = None) -> dict:
