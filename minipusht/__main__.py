@@ -203,7 +203,7 @@ def _study(args: argparse.Namespace) -> None:
             f"wall time {wall:.0f} s ({wall / 60:.1f} min)",
             name=f"{args.command}_run.txt",
         )
-    print(f"{args.command}: {wall:.0f} s")
+        print(f"{args.command}: {wall:.0f} s")
 
 
 def _zoo(args: argparse.Namespace) -> None:
