@@ -1,0 +1,218 @@
+"""Train chunked policies on Push-T demonstrations, through a checkpoint cache.
+
+    policy, info = train(TrainConfig(objective="mip"), "deterministic_s0_n1000", seed=0)
+    policy = load_policy("mip", seed=0)    # shipped or cached, never trained here
+
+Checkpoints are keyed by a hash of (TrainConfig, dataset checksum, seed, network layout):
+``train`` loads a shipped one from ``minipusht/checkpoints/`` or a cached one from
+``.cache/minipusht/`` when it exists and trains (then caches) otherwise, so later studies
+reuse networks instead of retraining. A loaded policy runs the weights as stored (float16,
+see ``ChunkPolicy.state``); ``evaluation.evaluate`` runs it in closed loop.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from minipusht import data
+from minipusht.policies.chunk import (
+    ADDED_FIELDS,
+    FEATURE_DIMS,
+    ChunkPolicy,
+    Normaliser,
+    TrainConfig,
+    make_samples,
+)
+from toyexp import objectives
+from toyexp.train import fit
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED_DIR = ROOT / "checkpoints"
+CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
+DEFAULT_DATA = "deterministic_s0_n1000"
+
+
+def net_layout(config: TrainConfig) -> list[list]:
+    """Name and shape of every parameter of the network ``config`` builds.
+
+    Part of the cache key, so that a change to ``toyexp.nets`` (a new input layer, say) makes
+    old checkpoints miss the cache instead of failing to load into the new architecture.
+    """
+    net = ChunkPolicy.build_net(config)
+    return [[name, list(p.shape)] for name, p in net.state_dict().items()]
+
+
+def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
+    """16 hex digits identifying a training run."""
+    values = asdict(config)
+    for name, implicit in ADDED_FIELDS.items():  # keeps older checkpoints' keys valid
+        if values[name] == implicit:
+            del values[name]
+    blob = json.dumps(
+        {
+            "config": values,
+            "data": dataset_sha256,
+            "seed": seed,
+            "net": net_layout(config),
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def checkpoint_name(config: TrainConfig, key: str) -> str:
+    variant = f"-{config.variant}" if config.variant else ""
+    return f"{config.objective}{variant}-{config.loss}-{key}.pt"
+
+
+def find_checkpoint(config: TrainConfig, dataset_sha256: str, seed: int) -> Path | None:
+    name = checkpoint_name(config, cache_key(config, dataset_sha256, seed))
+    for folder in (SHIPPED_DIR, CACHE_DIR):
+        if (folder / name).exists():
+            return folder / name
+    return None
+
+
+def load_checkpoint(path: str | Path) -> tuple[ChunkPolicy, dict]:
+    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...)."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    meta = {k: v for k, v in state.items() if k not in ("weights",)}
+    return ChunkPolicy.from_state(state), meta
+
+
+def load_policy(
+    objective: str, seed: int = 0, *, dataset: str = DEFAULT_DATA, **config_overrides
+) -> ChunkPolicy:
+    """The shipped (or cached) policy of ``TrainConfig(objective=..., **config_overrides)``
+    trained on ``dataset`` from ``seed``, without training.
+
+    Raises ``FileNotFoundError`` naming the command that trains it when there is none, and
+    ``TypeError`` for an override that is not a ``TrainConfig`` field.
+    """
+    names = list(TrainConfig.__dataclass_fields__)
+    unknown = sorted(set(config_overrides) - set(names))
+    if unknown:
+        raise TypeError(f"unknown TrainConfig field {unknown[0]!r}; valid: {', '.join(names)}")
+    config = TrainConfig(objective=objective, **config_overrides)
+    path = find_checkpoint(config, data.load(dataset).sha256, seed)
+    if path is None:
+        flags = "".join(f" --{k.replace('_', '-')} {v}" for k, v in config_overrides.items())
+        raise FileNotFoundError(
+            f"no trained {objective} policy for seed {seed} on {dataset} with "
+            f"{config_overrides or 'the default config'}; train it with: python -m minipusht "
+            f"train --objective {objective} --seed {seed} --data {dataset}{flags}"
+        )
+    return load_checkpoint(path)[0]
+
+
+def train(
+    config: TrainConfig,
+    dataset: str = DEFAULT_DATA,
+    seed: int = 0,
+    *,
+    progress: bool = True,
+    retrain: bool = False,
+    curve: Callable[[ChunkPolicy, dict], dict] | None = None,
+    curve_points: int = 0,
+) -> tuple[ChunkPolicy, dict]:
+    """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
+
+    Loads the matching checkpoint when there is one (unless ``retrain``); otherwise trains with
+    ``toyexp.train.fit`` (``torch.manual_seed(seed)`` for the initialisation, ``seed`` for the
+    batches and noise), writes the checkpoint to ``.cache/minipusht/`` and reloads it.
+    With ``curve``, training pauses at ``curve_points`` evenly spaced steps (the last one
+    included) and ``curve(policy, point)`` measures the weights so far (EMA ones under EMA, as
+    float16 like a checkpoint); ``point`` holds ``step`` and ``train_seconds`` (training time to
+    that point, measurements excluded). The point with the dict it returns is stored in the
+    checkpoint as ``curve``.
+    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
+    (and ``curve`` when measured).
+    """
+    ds = data.load(dataset)
+    existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
+    if existing is not None:
+        policy, meta = load_checkpoint(existing)
+        meta["path"] = str(existing)
+        return policy, meta
+    obs, act = make_samples(ds.episodes(config.labels), config)
+    obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
+    obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
+    act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
+    torch.manual_seed(seed)
+    net = ChunkPolicy.build_net(config)
+    points, paused = [], 0.0
+    start = time.perf_counter()
+
+    def measure(step: int, model: torch.nn.Module) -> None:
+        nonlocal paused
+        pause = time.perf_counter()
+        snapshot = ChunkPolicy.from_state(ChunkPolicy(config, model, obs_norm, act_norm).state())
+        row = {"step": step, "train_seconds": round(pause - start - paused, 1)}
+        points.append(row | curve(snapshot, row))
+        paused += time.perf_counter() - pause
+
+    history = fit(
+        config.objective,
+        net,
+        obs_t,
+        act_t,
+        seed=seed,
+        progress=progress,
+        norm=config.loss,
+        callback=measure if curve is not None else None,
+        callback_every=max(config.steps // curve_points, 1) if curve_points else 0,
+        **config.fit_kwargs(),
+        **config.loss_kwargs(),
+    )
+    seconds = time.perf_counter() - start - paused
+    policy = ChunkPolicy(config, net, obs_norm, act_norm)
+    key = cache_key(config, ds.sha256, seed)
+    path = CACHE_DIR / checkpoint_name(config, key)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
+    partial = path.with_suffix(".tmp")  # written whole, then renamed: never half a checkpoint
+    torch.save(
+        policy.state(
+            seed=seed,
+            dataset=str(ds.meta.get("style")),
+            dataset_sha256=ds.sha256,
+            key=key,
+            train_seconds=seconds,
+            loss_history=[
+                float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
+            ],
+            n_samples=len(obs),
+            **({"curve": points} if curve is not None else {}),
+        ),
+        partial,
+    )
+    partial.replace(path)
+    policy, meta = load_checkpoint(path)
+    meta["path"] = str(path)
+    return policy, meta
+
+
+def flop_per_step(config: TrainConfig) -> int:
+    """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
+    batch, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the optimiser's
+    and the elementwise work are left out, a few per cent here)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    net = ChunkPolicy.build_net(config)
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+    act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
+    with FlopCounterMode(display=False) as counter:
+        loss = objectives.get(config.objective).loss(
+            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs()
+        )
+        loss.backward()
+    return int(counter.get_total_flops())
