@@ -254,15 +254,15 @@ def test_bimodal_flow_map_sharper_than_its_field() -> None:
 
 
 def test_cli_ridge_part_writes_results(tmp_path: Path) -> None:
-    argv = ["--quick", "--part", "ridge", "--out", str(tmp_path), "--no-progress"]
+    argv = ["--quick", "--part", "ridge", "--out", str(tmp_path), "--quiet"]
     assert main(argv) == 0
     for name in ("checks.csv", "ridge_monte_carlo.csv", "ridge_shrink_factor.png"):
         assert (tmp_path / "quick" / name).stat().st_size > 0
     # run.txt records how the results beside it were made.
     run = (tmp_path / "quick" / "run.txt").read_text().splitlines()
-    assert run[0] == "command: python -m theory " + " ".join(argv)
-    assert run[1] == "seed: 0"
-    assert run[2].startswith("git commit: ") and run[3].startswith("wall time: ")
+    assert run[0] == "python -m theory " + " ".join(argv)
+    assert run[1].startswith("git commit ") and run[2] == "seed 0"
+    assert run[3].startswith("wall time ")
 
 
 def test_cli_default_run_cannot_write_committed_results() -> None:

@@ -182,7 +182,7 @@ def test_spec_parsing_and_network_sharing():
 def test_cli_shortcuts_counts_the_teacher_in_the_training_time(tmp_path, capsys):
     """S1: a distilled policy's training time is its teacher flow's plus its own; the teacher is
     the flow row's network (trained once, the same seconds)."""
-    argv = "--shortcuts --task reconstruction --seeds 0 --steps 3 --workers 1 --no-progress"
+    argv = "--shortcuts --task reconstruction --seeds 0 --steps 3 --jobs 1 --quiet"
     main([*argv.split(), "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert "training time in s, end to end" in out
@@ -266,7 +266,7 @@ def test_cli_end_to_end_writes_tables_and_figures(tmp_path, capsys):
             "3",
             "--out",
             str(tmp_path),
-            "--no-progress",
+            "--quiet",
         ]
     )
     out = capsys.readouterr().out
@@ -295,7 +295,7 @@ def test_cli_steps_sweep_writes_the_sweep_figure(tmp_path):
             "4",
             "--out",
             str(tmp_path),
-            "--no-progress",
+            "--quiet",
         ]
     )
     assert (tmp_path / "lie-resolvable_steps.png").stat().st_size > 0

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shlex
-import subprocess
 import sys
 import time
 from dataclasses import asdict, is_dataclass
@@ -22,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from toyexp.records import write_run_txt
+
 PARTS = ("all", "ridge", "lipschitz")
-REPO = Path(__file__).resolve().parents[1]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -51,7 +50,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--quick", action="store_true", help="the small sizes used by tests/test_theory.py"
     )
-    parser.add_argument("--no-progress", action="store_true", help="hide tqdm progress bars")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
     return parser.parse_args(argv)
 
 
@@ -75,36 +74,6 @@ def write_columns(path: Path, columns: dict[str, np.ndarray]) -> None:
         writer.writerows(zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True))
 
 
-def git_commit() -> str:
-    """HEAD of the checkout this package runs from, marked when the working tree has changes."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return f"{sha} (uncommitted changes)" if dirty else sha
-
-
-def write_run_txt(out: Path, argv: list[str], seed: int, wall_s: float, summary: str) -> None:
-    """``run.txt``: how the results beside it were made."""
-    lines = [
-        f"command: {shlex.join(['python', '-m', 'theory', *argv])}",
-        f"seed: {seed}",
-        f"git commit: {git_commit()}",
-        f"wall time: {wall_s:.0f} s",
-        summary,
-    ]
-    (out / "run.txt").write_text("\n".join(lines) + "\n")
-
-
 def main(argv: list[str] | None = None) -> int:
     wall_start = time.perf_counter()
     args = parse_args(argv)
@@ -122,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         plt.close(fig)
 
     args.out.mkdir(parents=True, exist_ok=True)
-    progress = not args.no_progress
+    progress = not args.quiet
     if args.quick:
         args.out = args.out / "quick"
         args.out.mkdir(parents=True, exist_ok=True)
@@ -171,7 +140,13 @@ def main(argv: list[str] | None = None) -> int:
     n_false = sum(r.status == "false as printed" for r in results)
     summary = f"{len(results)} checks: {n_fail} failed, {n_false} printed statements shown false"
     argv_used = sys.argv[1:] if argv is None else argv
-    write_run_txt(args.out, argv_used, args.seed, time.perf_counter() - wall_start, summary)
+    write_run_txt(
+        args.out,
+        ["python", "-m", "theory", *argv_used],
+        f"seed {args.seed}",
+        f"wall time {time.perf_counter() - wall_start:.0f} s",
+        summary,
+    )
     print(
         f"\n{len(results)} checks in {elapsed:.0f} s: {n_fail} failed, {n_false} printed "
         f"statements shown false (counterexamples in the detail column of the checks CSV)."

@@ -4,7 +4,7 @@
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
     python -m toyexp --full                           # 256 wide, both conds and losses (~1 h)
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
-    python -m toyexp --shortcuts --workers 1          # S1: CTM, LMD, MeanFlow vs MIP and flow
+    python -m toyexp --shortcuts --jobs 1             # S1: CTM, LMD, MeanFlow vs MIP and flow
 
 See ``toyexp/runner.py`` for the objective spec syntax and ``toyexp/tasks/*.py`` for the data
 and every metric.
@@ -155,7 +155,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "flow's); also prints a training-time table and writes shortcuts.csv",
     )
     parser.add_argument(
-        "--workers",
+        "--jobs",
         type=_count(1),
         default=min(2, os.cpu_count() or 1),
         help="parallel training processes, one thread each (default: min(2, cores))",
@@ -166,7 +166,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         default=Path("outputs/toyexp"),
         help="directory for CSV and PNG files (default: outputs/toyexp)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.task is None:
         args.task = list(FULL_TASKS) if args.full else ["all"]
@@ -369,7 +369,7 @@ def main(argv=None) -> None:
         losses=args.losses,
         full=args.full,
     )
-    results = execute(jobs, args.workers, not args.no_progress, timed=args.shortcuts)
+    results = execute(jobs, args.jobs, not args.quiet, timed=args.shortcuts)
     pairs = list(dict.fromkeys(tc for selector in args.task for tc in task_configs(selector)))
     printed, s1 = [], []
     for task, config in pairs:
@@ -384,7 +384,7 @@ def main(argv=None) -> None:
     command = ["python", "-m", "toyexp", *(sys.argv[1:] if argv is None else argv)]
     timing = (
         f"{len(jobs)} networks trained in {train_s:.0f} s of worker time; "
-        f"total wall time {wall:.0f} s ({wall / 60:.1f} min) with {args.workers} worker(s)"
+        f"total wall time {wall:.0f} s ({wall / 60:.1f} min) with {args.jobs} job(s)"
     )
     summary = f"{shlex.join(command)}\n{timing}"
     records.write_run_txt(args.out, command, timing)
