@@ -18,6 +18,7 @@ __all__ = [
     "figure",
     "mean_std",
     "outcome",
+    "paired_differences",
     "read_csv",
     "save",
     "success_se",
@@ -51,6 +52,37 @@ def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> 
             summary[f"{name}_std"] = round(std, 4)
         summary["error"] = "std over seeds" if len(mine) > 1 else "s.e. over episodes (1 seed)"
         out.append(summary)
+    return out
+
+
+def paired_differences(
+    rows: list[dict], baseline: str, value: str = "score", by: str = "objective",
+    pair: str = "seed", level: float = 0.95,
+) -> list[dict]:  # fmt: skip
+    """Each group of ``by`` minus ``baseline``, paired on ``pair`` (the same seed, evaluated on
+    the same initial states): per group, the number of pairs, the mean difference of ``value``
+    and its two-sided ``level`` Student-t interval over the pairs, and a verdict: "better" or
+    "worse" only when the interval excludes 0, else "level" (with one pair: no interval)."""
+    from scipy import stats
+
+    base = {r[pair]: float(r[value]) for r in rows if r[by] == baseline}
+    out = []
+    for group in dict.fromkeys(r[by] for r in rows if r[by] != baseline):
+        d = np.array(
+            [float(r[value]) - base[r[pair]] for r in rows if r[by] == group and r[pair] in base]
+        )
+        if len(d) == 0:
+            continue
+        row = {by: group, "baseline": baseline, "pairs": len(d), f"{value}_diff": d.mean()}
+        if len(d) > 1:
+            half = stats.t.ppf((1 + level) / 2, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+            low, high = d.mean() - half, d.mean() + half
+            verdict = "better" if low > 0 else "worse" if high < 0 else "level"
+        else:
+            low = high = float("nan")
+            verdict = "one pair: no interval"
+        row |= {"low": low, "high": high, "verdict": verdict}
+        out.append({k: round(float(v), 4) if isinstance(v, float) else v for k, v in row.items()})
     return out
 
 

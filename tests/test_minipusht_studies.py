@@ -24,8 +24,9 @@ def demos():
 
 
 def untrained(objective: str, **changes) -> ChunkPolicy:
-    """A randomly initialised policy (seeded): enough wherever the weights do not matter."""
-    config = TrainConfig(objective=objective, hidden=16, depth=1, **changes)
+    """A randomly initialised policy (seeded): enough wherever the weights do not matter.
+    Keypoint observations (18 numbers), to match the normaliser below."""
+    config = TrainConfig(objective=objective, hidden=16, depth=1, obs="keypoints", **changes)
     torch.manual_seed(0)
     net = ChunkPolicy.build_net(config)
     obs = Normaliser(np.zeros(18), np.full(18, 512.0))
@@ -184,6 +185,27 @@ def test_mean_std_uses_the_standard_error_of_a_single_run():
     assert a["success_std"] == 0.05 and a["error"].startswith("s.e.")
     assert b["success_mean"] == 0.3 and b["success_std"] == pytest.approx(0.1414, abs=1e-4)
     assert report.success_se(0.5, 100) == 0.05
+
+
+def test_paired_differences_use_the_t_interval_over_seeds():
+    """Differences 0.1, 0.2, 0.3 over 3 seeds: mean 0.2, sd 0.1, 95% t half-width
+    t(0.975, 2) 0.1 / sqrt(3) = 0.2484, so "level"; a normal quantile (1.96) would give
+    0.113 and call it "better". The pairing is by seed, not by row order."""
+    rows = [
+        {"objective": "regression", "seed": s, "score": v}
+        for s, v in [(0, 0.5), (1, 0.6), (2, 0.4)]
+    ]
+    rows += [{"objective": "mip", "seed": s, "score": v} for s, v in [(2, 0.7), (0, 0.6), (1, 0.8)]]
+    rows += [
+        {"objective": "flow", "seed": s, "score": v} for s, v in [(0, 0.1), (1, 0.2), (2, 0.15)]
+    ]
+    mip, flow = report.paired_differences(rows, "regression")
+    assert mip["objective"] == "mip" and mip["pairs"] == 3
+    assert mip["score_diff"] == pytest.approx(0.2, abs=1e-4)
+    assert mip["low"] == pytest.approx(0.2 - 0.2484, abs=1e-4)
+    assert mip["high"] == pytest.approx(0.2 + 0.2484, abs=1e-4)
+    assert mip["verdict"] == "level"
+    assert flow["verdict"] == "worse" and flow["high"] < 0  # -0.4, -0.4, -0.25
 
 
 def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():

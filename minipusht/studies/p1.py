@@ -10,6 +10,7 @@ every policy, so that differences come from the policies, not from the draw of i
 Flow is sampled with 9 Euler steps from Gaussian noise (its default), the others with their
 defaults. Writes to ``--out`` (``outputs/minipusht/p1`` unless told):
 ``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
+``p1_paired.csv`` (each objective minus regression, paired by seed, with its 95% t interval),
 ``p1.png`` (bar chart), ``p1_filmstrip.png`` and ``p1_rollouts.gif`` (the first evaluation
 episode of each objective's seed-0 policy). ``--ship`` copies every checkpoint (float16) into
 ``minipusht/checkpoints/`` so that ``minipusht.load_policy(objective, seed)`` finds it.
@@ -34,7 +35,7 @@ from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.evaluation import evaluate
 from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
-from minipusht.report import write_csv
+from minipusht.report import paired_differences, write_csv
 from minipusht.studies import common
 
 CLAIMS = ("P1",)
@@ -163,8 +164,14 @@ def run(
         )
         films[objective] = result["frames"][0]
     summary = summarise(rows)
+    paired = [
+        row
+        for value in ("score", "success")
+        for row in paired_differences(rows, "regression", value=value)
+    ]
     write_csv(out_dir / "p1_runs.csv", rows)
     write_csv(out_dir / "p1_summary.csv", summary)
+    write_csv(out_dir / "p1_paired.csv", paired)
     plot_bars(summary, rows, out_dir / "p1.png")
     filmstrip(films, out_dir / "p1_filmstrip.png", every=FRAME_EVERY)
     rollout_gif(films, out_dir / "p1_rollouts.gif")
@@ -173,6 +180,13 @@ def run(
         print(
             f"{row['objective']:20s} score {row['score_mean']:.3f} ± {row['score_std']:.3f}"
             f"  success {row['success_mean']:.3f} ± {row['success_std']:.3f}"
+        )
+    print("paired by seed against regression (mean difference, 95% t interval over seeds):")
+    for row in paired:
+        value = "score" if "score_diff" in row else "success"
+        print(
+            f"  {row['objective']:20s} {value:7s} {row[f'{value}_diff']:+.3f} "
+            f"[{row['low']:+.3f}, {row['high']:+.3f}] {row['verdict']}"
         )
     return rows
 
