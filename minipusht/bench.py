@@ -136,9 +136,9 @@ def _timed(fn) -> float:
 
 
 def training_roofline(steps: int = 200) -> list[dict]:
-    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP at the default and at
-    the recipe's 256 x 4 network, the latter also in bfloat16 mixed precision (random data of
-    the Push-T shapes; one thread)."""
+    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP at the 128 x 3 network
+    of the default before the recipe search and at the recipe's 256 x 4 one, in float32 and in
+    bfloat16 mixed precision (random data of the Push-T shapes; one thread)."""
     from dataclasses import replace
 
     import torch
@@ -150,9 +150,9 @@ def training_roofline(steps: int = 200) -> list[dict]:
     out = []
     for objective in ("regression", "mip"):
         for changes in (
-            {},
-            {"hidden": 256, "depth": 4},
-            {"hidden": 256, "depth": 4, "precision": "bf16"},
+            {"hidden": 128, "depth": 3, "precision": "fp32"},  # the default before the recipe
+            {"hidden": 256, "depth": 4, "precision": "fp32"},
+            {"hidden": 256, "depth": 4, "precision": "bf16"},  # the recipe's (the default)
         ):
             config = replace(TrainConfig(objective=objective), **changes)
             gen = torch.Generator().manual_seed(0)

@@ -60,9 +60,10 @@ def paired_differences(
     pair: str = "seed", level: float = 0.95,
 ) -> list[dict]:  # fmt: skip
     """Each group of ``by`` minus ``baseline``, paired on ``pair`` (the same seed, evaluated on
-    the same initial states): per group, the number of pairs, the mean difference of ``value``
-    and its two-sided ``level`` Student-t interval over the pairs, and a verdict: "better" or
-    "worse" only when the interval excludes 0, else "level" (with one pair: no interval)."""
+    the same initial states): per group, ``value``, the number of pairs, the mean difference
+    ``diff`` and its two-sided ``level`` Student-t interval over the pairs, and a verdict:
+    "better" or "worse" only when the interval excludes 0, else "level" (with one pair: no
+    interval)."""
     from scipy import stats
 
     base = {r[pair]: float(r[value]) for r in rows if r[by] == baseline}
@@ -73,7 +74,7 @@ def paired_differences(
         )
         if len(d) == 0:
             continue
-        row = {by: group, "baseline": baseline, "pairs": len(d), f"{value}_diff": d.mean()}
+        row = {by: group, "baseline": baseline, "value": value, "pairs": len(d), "diff": d.mean()}
         if len(d) > 1:
             half = stats.t.ppf((1 + level) / 2, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
             low, high = d.mean() - half, d.mean() + half

@@ -138,12 +138,13 @@ def test_predict_shapes_for_a_generative_objective():
 
 def test_shipped_checkpoints_load_and_act():
     paths = sorted(training.SHIPPED_DIR.glob("*.pt"))
-    assert sum(p.stat().st_size for p in paths) <= 8e6  # "a few MB": they are float16
     states = np.tile(np.array([100.0, 100.0, 256.0, 300.0, 0.5]), (2, 2, 1))
     objectives = set()
     for path in paths:
         policy, meta = training.load_checkpoint(path)
         assert meta["key"] in path.name
+        # Stored as float16: 2 bytes a parameter, plus ~50 kB of metadata (loss history, curve).
+        assert path.stat().st_size <= 2 * policy.n_parameters() + 100_000, path.name
         objectives.add(policy.config.objective)
         chunk = policy.predict(states, generator=torch.Generator().manual_seed(0))
         assert chunk.shape == (2, policy.config.horizon, 2) and np.isfinite(chunk).all()

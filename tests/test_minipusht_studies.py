@@ -201,7 +201,7 @@ def test_paired_differences_use_the_t_interval_over_seeds():
     ]
     mip, flow = report.paired_differences(rows, "regression")
     assert mip["objective"] == "mip" and mip["pairs"] == 3
-    assert mip["score_diff"] == pytest.approx(0.2, abs=1e-4)
+    assert mip["value"] == "score" and mip["diff"] == pytest.approx(0.2, abs=1e-4)
     assert mip["low"] == pytest.approx(0.2 - 0.2484, abs=1e-4)
     assert mip["high"] == pytest.approx(0.2 + 0.2484, abs=1e-4)
     assert mip["verdict"] == "level"

@@ -13,7 +13,8 @@ Per (method, NFE, seed): closed-loop success and mean max score over the P1 eval
 states, validation MSE on held-out expert demonstrations (``probe.validation_mse``), and the
 fraction of planned waypoints (all 16 of every chunk, on the validation states) that lie
 inside the T, beside the expert's own fraction on the same states. ``nfe_chunks.png`` draws
-16 sampled flow chunks at NFE 1, 3 and 9 from three validation states.
+16 sampled flow chunks at NFE 1, 3, 9 and 20 from three validation states (20 is beyond the
+paper's list: where more Euler steps stop helping our flow).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ NFES = {
     "straight_flow": (1, 3, 9),
     "residual_regression": (1, 2),
     "mip": (1, 2),
-    "flow": (1, 3, 9),
+    "flow": (1, 3, 9, 20),  # 20: beyond the paper's list, where our flow stops improving
 }
 PAPER = {  # Tool-Hang, Chi-UNet (claim C2), success at each NFE
     "regression": "0.46",
@@ -114,7 +115,12 @@ def plot(summary: list[dict], expert_inside: float, path) -> None:
                 capsize=2,
                 label=method,
             )
-        ax.set(xscale="log", xticks=[1, 2, 3, 9], xticklabels=["1", "2", "3", "9"], xlabel="NFE")
+        ax.set(
+            xscale="log",
+            xticks=[1, 2, 3, 9, 20],
+            xticklabels=["1", "2", "3", "9", "20"],
+            xlabel="NFE",
+        )
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[3].axhline(expert_inside, color="k", ls=":", label="expert")
@@ -125,14 +131,15 @@ def plot(summary: list[dict], expert_inside: float, path) -> None:
 
 def plot_chunks(policy, val: probe.Demos, path, n_samples: int = 16, seed: int = 0) -> None:
     """Rows: three validation states (a third, half and two thirds into the first episode);
-    columns: NFE 1, 3, 9; lines: ``n_samples`` sampled chunks (agent targets)."""
+    columns: flow's NFEs; lines: ``n_samples`` sampled chunks (agent targets)."""
     first = np.flatnonzero(val.steps["episode"] == 0)
     picks = first[[len(first) // 3, len(first) // 2, 2 * len(first) // 3]]
-    fig, axes = report.figure(len(picks), 3, figsize=(7.5, 7.5))
+    nfes = NFES["flow"]
+    fig, axes = report.figure(len(picks), len(nfes), figsize=(2.5 * len(nfes), 7.5))
     for row, i in enumerate(picks):
         history = val.steps["histories"][i]
         state = history[-1]
-        for col, nfe in enumerate(NFES["flow"]):
+        for col, nfe in enumerate(nfes):
             generator = torch.Generator().manual_seed(seed)
             chunks = policy.predict(
                 np.repeat(history[None], n_samples, 0), nfe=nfe, generator=generator

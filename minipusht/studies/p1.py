@@ -183,9 +183,8 @@ def run(
         )
     print("paired by seed against regression (mean difference, 95% t interval over seeds):")
     for row in paired:
-        value = "score" if "score_diff" in row else "success"
         print(
-            f"  {row['objective']:20s} {value:7s} {row[f'{value}_diff']:+.3f} "
+            f"  {row['objective']:20s} {row['value']:7s} {row['diff']:+.3f} "
             f"[{row['low']:+.3f}, {row['high']:+.3f}] {row['verdict']}"
         )
     return rows
