@@ -177,9 +177,15 @@ def load(name_or_path: str | Path) -> Dataset:
     if larger is not None and not (DATA_DIR / f"{name_or_path}.npz").exists():
         return prefix(load(larger[0]), larger[1])
     path = resolve(name_or_path)
-    with np.load(path, allow_pickle=False) as f:
-        arrays = {key: f[key] for key in ARRAY_KEYS}
-        stored = str(f["sha256"])
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {key: f[key] for key in ARRAY_KEYS}
+            stored = str(f["sha256"])
+    except (ValueError, OSError, KeyError) as error:  # not an .npz, or not one of ours
+        raise ValueError(
+            f"{path}: not a minipusht dataset (expected an .npz written by `python -m minipusht "
+            f"collect` with arrays {', '.join(ARRAY_KEYS)} and sha256): {error}"
+        ) from None
     digest = content_digest(arrays)
     if digest != stored:
         raise ValueError(f"{path}: checksum mismatch (stored {stored[:12]}, data {digest[:12]})")

@@ -1,6 +1,7 @@
 """Chunked policies: sample construction, frames, checkpoints, a tiny train + eval end to end."""
 
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,6 +99,19 @@ def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
     assert meta2["path"] == meta["path"]
     for a, b in zip(policy.net.parameters(), again.net.parameters(), strict=True):
         torch.testing.assert_close(a, b)
+    # A corrupt cached checkpoint (an interrupted copy, a foreign file) is reported and
+    # retrained, not crashed on; the retrained one replaces it (same seed: same weights).
+    Path(meta["path"]).write_bytes(b"not a checkpoint")
+    with pytest.warns(UserWarning, match="unreadable checkpoint"):
+        fixed, meta3 = training.train(config, path, seed=0, progress=False)
+    assert meta3["path"] == meta["path"] and training.load_checkpoint(meta3["path"])
+    for a, b in zip(policy.net.parameters(), fixed.net.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    # A file that is not a dataset: one line naming it and what was expected.
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    with pytest.raises(ValueError, match=r"notes.txt: not a minipusht dataset \(expected an .npz"):
+        data.load(text)
     result = evaluation.evaluate(
         policy, episodes=3, seed=0, progress=False, record=1, record_every=50
     )

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -139,9 +140,13 @@ def train(
     ds = data.load(dataset)
     existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
     if existing is not None:
-        policy, meta = load_checkpoint(existing)
-        meta["path"] = str(existing)
-        return policy, meta
+        try:
+            policy, meta = load_checkpoint(existing)
+        except Exception as error:  # a truncated or foreign file: say so, then retrain
+            warnings.warn(f"{existing}: unreadable checkpoint ({error}); retraining", stacklevel=2)
+        else:
+            meta["path"] = str(existing)
+            return policy, meta
     obs, act = make_samples(ds.episodes(config.labels), config)
     obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
     obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
