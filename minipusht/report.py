@@ -15,6 +15,7 @@ __all__ = [
     "OUTPUTS_DIR",
     "RESULTS_DIR",
     "bars",
+    "errorbar_lines",
     "figure",
     "mean_std",
     "outcome",
@@ -120,6 +121,21 @@ def save(fig, path: Path, dpi: int = 110) -> None:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     print(f"wrote {path}")
+
+
+def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> None:
+    """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows)."""
+    for group in groups:
+        mine = [s for s in summary if s[by] == group]
+        ax.errorbar(
+            [s[x] for s in mine],
+            [s[f"{value}_mean"] for s in mine],
+            [s[f"{value}_std"] for s in mine],
+            fmt="-o",
+            ms=4,
+            capsize=2,
+            label=group,
+        )
 
 
 def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:

@@ -84,17 +84,7 @@ def horizon_lines(summary, path, title, methods) -> None:
     """Success and score against the chunk length (``zoo.HORIZONS``), one line per method."""
     fig, axes = report.figure(1, 2, figsize=(9, 3.4))
     for ax, value in zip(axes, ("success", "score"), strict=True):
-        for m in methods:
-            mine = [s for s in summary if s["method"] == m]
-            ax.errorbar(
-                [s["horizon"] for s in mine],
-                [s[f"{value}_mean"] for s in mine],
-                [s[f"{value}_std"] for s in mine],
-                fmt="-o",
-                ms=4,
-                capsize=2,
-                label=m,
-            )
+        report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
         ax.set(
             xscale="log",
             xticks=zoo.HORIZONS,

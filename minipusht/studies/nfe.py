@@ -104,23 +104,9 @@ def plot(summary: list[dict], expert_inside: float, path) -> None:
         ("waypoints_in_t", "planned waypoints inside the T"),
     )
     for ax, (value, title) in zip(axes, panels, strict=True):
-        for method in NFES:
-            mine = [s for s in summary if s["method"] == method]
-            ax.errorbar(
-                [s["nfe"] for s in mine],
-                [s[f"{value}_mean"] for s in mine],
-                [s[f"{value}_std"] for s in mine],
-                fmt="-o",
-                ms=4,
-                capsize=2,
-                label=method,
-            )
-        ax.set(
-            xscale="log",
-            xticks=[1, 2, 3, 9, 20],
-            xticklabels=["1", "2", "3", "9", "20"],
-            xlabel="NFE",
-        )
+        report.errorbar_lines(ax, summary, "nfe", value, "method", NFES)
+        nfes = sorted({n for counts in NFES.values() for n in counts})
+        ax.set(xscale="log", xticks=nfes, xticklabels=[str(n) for n in nfes], xlabel="NFE")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[3].axhline(expert_inside, color="k", ls=":", label="expert")
