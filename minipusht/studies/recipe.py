@@ -124,6 +124,9 @@ KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
         ("flow t ~ logit-normal", COMBINED | BF16 | {"time_sampling": "logit_normal"}, None,
          ("flow",)),
         ("flow t ~ beta(1.5, 1)", COMBINED | BF16 | {"time_sampling": "beta"}, None, ("flow",)),
+        # float32: bf16 autocast does not speed this network's small convolutions up.
+        ("U-Net 16 ch., 2 levels", COMBINED | {"arch": "unet", "hidden": 16, "depth": 2}, None,
+         OBJECTIVES),
     ],
 }  # fmt: skip
 
