@@ -318,3 +318,15 @@ def test_a_study_command_records_its_run_beside_its_results(tmp_path, monkeypatc
     assert lines[1].startswith("git commit ") and lines[2] == "seeds 0"
     assert lines[3].startswith("wall time ")
     assert {"knn.csv", "knn_runs.csv", "knn.png"} <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_parallel_evaluation_gives_the_serial_rows_in_entry_order():
+    """``--jobs 2`` evaluates entries in worker processes: same rows, same order as one job
+    (every draw is seeded by the reset states, so equal, not just close)."""
+    from minipusht.studies import common, variants
+
+    entries = [zoo.entry("straight_flow", 0), zoo.entry("regression", 0)]
+    serial = common.evaluate_entries(entries, 1, 2, False, common.method_key, variants.evals)
+    parallel = common.evaluate_entries(entries, 2, 2, False, common.method_key, variants.evals)
+    assert [r["method"] for r in serial] == ["straight_flow"] * 3 + ["regression"]
+    assert parallel == serial

@@ -21,13 +21,13 @@ def needs(seed: int) -> list[zoo.Entry]:
     return [zoo.entry(o, seed, horizon=h) for o in zoo.CORE for h in zoo.HORIZONS]
 
 
+def key(e: zoo.Entry) -> dict:
+    return {"method": e.config.objective, "horizon": e.config.horizon}
+
+
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("chunk", out_dir)
     entries = [e for s in seeds for e in needs(s)]
-
-    def key(e):
-        return {"method": e.config.objective, "horizon": e.config.horizon}
-
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("chunk", rows, out_dir, ("method", "horizon"))
     common.horizon_lines(summary, out_dir / "chunk.png", "chunk length", zoo.CORE)

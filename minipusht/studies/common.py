@@ -9,6 +9,7 @@ episodes (``report.mean_std``). Chunked policies execute half their chunk before
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 
 from minipusht import report
@@ -33,18 +34,33 @@ def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
     return report.outcome(r, episodes)
 
 
+def _evaluate_entry(task) -> list[dict]:
+    """The rows of one entry (worker of ``evaluate_entries``)."""
+    e, episodes, key, evals, threads = task
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    policy = zoo.load(e)
+    rows = []
+    for extra, kwargs in evals(e) if evals else [({}, {})]:
+        rows.append(key(e) | extra | {"seed": e.seed} | closed_loop(policy, episodes, **kwargs))
+        print(rows[-1], flush=True)
+    return rows
+
+
 def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list[dict]:
     """Train what is missing of ``entries`` (``zoo.prepare``), then one closed-loop row per
     entry and evaluation: ``key(entry)`` -> its label columns; ``evals(entry)`` -> a list of
-    (extra columns, ``evaluate`` kwargs), default one plain evaluation."""
+    (extra columns, ``evaluate`` kwargs), default one plain evaluation. ``jobs > 1`` evaluates
+    that many entries at once in worker processes (one torch thread each; ``key`` and ``evals``
+    must then be module-level functions); the rows keep the order of ``entries``."""
     zoo.prepare(entries, jobs, progress)
-    rows = []
-    for e in entries:
-        policy = zoo.load(e)
-        for extra, kwargs in evals(e) if evals else [({}, {})]:
-            rows.append(key(e) | extra | {"seed": e.seed} | closed_loop(policy, episodes, **kwargs))
-            print(rows[-1], flush=True)
-    return rows
+    tasks = [(e, episodes, key, evals, 1 if jobs > 1 else None) for e in entries]
+    if jobs <= 1 or len(entries) <= 1:
+        return [row for task in tasks for row in _evaluate_entry(task)]
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        return [row for rows in pool.map(_evaluate_entry, tasks, chunksize=1) for row in rows]
 
 
 def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]) -> list[dict]:
@@ -59,6 +75,11 @@ def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]
 def method_label(e: zoo.Entry) -> str:
     """``objective`` or ``objective[variant]``."""
     return e.config.objective + (f"[{e.config.variant}]" if e.config.variant else "")
+
+
+def method_key(e: zoo.Entry) -> dict:
+    """The label columns ``{"method": method_label(e)}``."""
+    return {"method": method_label(e)}
 
 
 def outcome_bars(summary, rows, label_key, path, title, paper=None) -> None:

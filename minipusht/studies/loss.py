@@ -20,13 +20,13 @@ def needs(seed: int) -> list[zoo.Entry]:
     return [zoo.entry(o, seed, loss=n) for o in zoo.CORE for n in ("l2", "l1")]
 
 
+def key(e: zoo.Entry) -> dict:
+    return {"label": f"{e.config.objective} {e.config.loss.upper()}"}
+
+
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("loss", out_dir)
     entries = [e for s in seeds for e in needs(s)]
-
-    def key(e):
-        return {"label": f"{e.config.objective} {e.config.loss.upper()}"}
-
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("loss", rows, out_dir, ("label",))
     common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss")

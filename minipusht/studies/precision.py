@@ -22,18 +22,17 @@ THRESHOLDS = (0.95, 0.98)
 needs = variants.needs
 
 
+def evals(e) -> list[tuple[dict, dict]]:
+    """Every policy at each threshold of ``THRESHOLDS``."""
+    return [({"threshold": t}, {"env_kwargs": {"success_threshold": t}}) for t in THRESHOLDS]
+
+
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     """The variants' policies on Push-T with a stricter success threshold (the episode runs on
     until coverage exceeds it; the standard task is unchanged at 0.95)."""
     out_dir = common.out_dir("precision", out_dir)
-
-    def evals(e):
-        return [({"threshold": t}, {"env_kwargs": {"success_threshold": t}}) for t in THRESHOLDS]
-
     entries = [e for s in seeds for e in needs(s)]
-    rows = common.evaluate_entries(
-        entries, jobs, episodes, progress, lambda e: {"method": common.method_label(e)}, evals
-    )
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, common.method_key, evals)
     summary = common.write_tables("precision", rows, out_dir, ("method", "threshold"))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     fig, ax = report.figure(figsize=(max(8, 0.9 * len(methods) + 3), 3.6))

@@ -21,14 +21,14 @@ def needs(seed: int) -> list[zoo.Entry]:
     return [zoo.entry(o, seed, d) for d in zoo.QUALITY_DATA.values() for o in zoo.CORE]
 
 
+def key(e: zoo.Entry) -> dict:
+    styles = {v: k for k, v in zoo.QUALITY_DATA.items()}
+    return {"label": f"{e.config.objective} {styles[e.dataset]}"}
+
+
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("quality", out_dir)
-    styles = {v: k for k, v in zoo.QUALITY_DATA.items()}
     entries = [e for s in seeds for e in needs(s)]
-
-    def key(e):
-        return {"label": f"{e.config.objective} {styles[e.dataset]}"}
-
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("quality", rows, out_dir, ("label",))
     common.outcome_bars(

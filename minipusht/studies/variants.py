@@ -31,18 +31,17 @@ def needs(seed: int) -> list[zoo.Entry]:
     ]
 
 
+def evals(e: zoo.Entry) -> list[tuple[dict, dict]]:
+    """Straight flow at NFE 1, 3 and 9; every other policy once."""
+    if e.config.objective == "straight_flow":
+        return [({"nfe": n}, {"nfe": n}) for n in (1, 3, 9)]
+    return [({"nfe": ""}, {})]
+
+
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("variants", out_dir)
-
-    def evals(e):
-        if e.config.objective == "straight_flow":
-            return [({"nfe": n}, {"nfe": n}) for n in (1, 3, 9)]
-        return [({"nfe": ""}, {})]
-
     entries = [e for s in seeds for e in needs(s)]
-    rows = common.evaluate_entries(
-        entries, jobs, episodes, progress, lambda e: {"method": common.method_label(e)}, evals
-    )
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, common.method_key, evals)
     report.write_csv(out_dir / "variants_runs.csv", rows)
     for r in rows:
         r["label"] = r["method"] + (f" NFE {r['nfe']}" if r["nfe"] != "" else "")
