@@ -194,6 +194,11 @@ def test_temporal_unet_output_varies_along_the_horizon_for_a_constant_input():
     assert float(out.detach().std(dim=1).min()) > 1e-3
     with pytest.raises(ValueError, match="divisible"):
         nets.TemporalUNet(4, (6, 2), depth=2)
+    # depth 0: no levels, one block over the chunk; a chunk of one action still varies with obs.
+    flat = nets.TemporalUNet(4, (1, 2), hidden=8, depth=0)
+    obs = torch.randn(3, 4)
+    out = flat(obs, torch.zeros(3, 1, 2), torch.zeros(3))
+    assert out.shape == (3, 1, 2) and float(out.detach().std(dim=0).min()) > 1e-3
     build = ChunkPolicy.build_net(TrainConfig(arch="unet", hidden=8, depth=2))
     assert isinstance(build, nets.TemporalUNet)
 

@@ -180,7 +180,8 @@ class TemporalUNet(nn.Module):
 
     The chunk ``x (B, H, A)`` is read as ``A`` channels over ``H`` time steps. ``depth`` levels
     each halve the horizon (so ``H`` must be divisible by ``2**depth``) and double the channels
-    from ``hidden``; one block at the bottom, then the mirror image with skip connections. Every
+    from ``hidden``; one block at the bottom, then the mirror image with skip connections
+    (``depth = 0``: that one block alone, at full resolution, for chunks as short as 1). Every
     block is modulated by FiLM from ``[obs embedding, time embedding]``. As in
     ``ConditionalMLP``, the observation also enters at the bottom, as a learned ``(hidden, H)``
     feature map added to the input convolution: with a constant ``x`` (regression, the first
@@ -203,7 +204,7 @@ class TemporalUNet(nn.Module):
         if isinstance(act_shape, int) or len(act_shape) != 2:
             raise ValueError(f"TemporalUNet needs act_shape (H, A), got {act_shape!r}")
         horizon, act_dim = act_shape
-        if depth < 1 or horizon % 2**depth:
+        if depth < 0 or horizon % 2**depth:
             raise ValueError(f"horizon {horizon} must be divisible by 2**depth = {2**depth}")
         self.obs_dim, self.act_shape = obs_dim, (horizon, act_dim)
         self.time = SinusoidalTime(time_dim)

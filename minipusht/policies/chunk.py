@@ -70,24 +70,24 @@ class TrainConfig:
     obs: str = "block"
     n_obs: int = 2
     horizon: int = 16
-    hidden: int = 256
-    depth: int = 4
+    hidden: int = 16
+    depth: int = 2
     cond: str = "film"
-    steps: int = 30_000
+    steps: int = 10_000
     batch_size: int = 256
     lr: float = 1e-3
     ema: float | None = 0.999
     action_frame: str = "block"
     labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
     lr_schedule: str = "constant"  # or "cosine", "linear" (toyexp.train.fit)
-    arch: str = "mlp"
+    arch: str = "unet"
     warmup: float = 0.0
     lr_final: float = 0.0
     ema_warmup: bool = True
     weight_decay: float = 0.0
     grad_clip: float | None = None
     time_sampling: str = "uniform"
-    precision: str = "bf16"  # or "fp32"; bf16: bfloat16 autocast in training (toyexp.train.fit)
+    precision: str = "fp32"  # or "bf16": bfloat16 autocast in training (toyexp.train.fit)
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""

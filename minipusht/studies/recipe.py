@@ -40,7 +40,7 @@ DESCRIPTION = (
 )
 
 # The TrainConfig default before this search (the default now is the search's outcome).
-BASE = TrainConfig(obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,
+BASE = TrainConfig(arch="mlp", obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,
                    action_frame="absolute", ema_warmup=False, precision="fp32")  # fmt: skip
 BASE_DATA = "deterministic_s0_n1000"
 OBJECTIVES = ("regression", "flow", "mip")
