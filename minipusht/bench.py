@@ -136,9 +136,11 @@ def _timed(fn) -> float:
 
 
 def training_roofline(steps: int = 200) -> list[dict]:
-    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP at the 128 x 3 network
-    of the default before the recipe search and at the recipe's 256 x 4 one, in float32 and in
-    bfloat16 mixed precision (random data of the Push-T shapes; one thread)."""
+    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP: the 128 x 3 MLP of
+    the default before the recipe search, the search's best MLP (256 x 4) and the default
+    temporal U-Net (16 channels, 2 levels), in float32 and bfloat16 mixed precision (random data
+    of the Push-T shapes; one thread). The U-Net's small convolutions run far below the matmul
+    peak: its GFLOP/s say how much of the machine it leaves unused."""
     from dataclasses import replace
 
     import torch
@@ -150,9 +152,11 @@ def training_roofline(steps: int = 200) -> list[dict]:
     out = []
     for objective in ("regression", "mip"):
         for changes in (
-            {"hidden": 128, "depth": 3, "precision": "fp32"},  # the default before the recipe
-            {"hidden": 256, "depth": 4, "precision": "fp32"},
-            {"hidden": 256, "depth": 4, "precision": "bf16"},  # the recipe's (the default)
+            {"arch": "mlp", "hidden": 128, "depth": 3, "precision": "fp32"},  # before the search
+            {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "fp32"},
+            {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "bf16"},  # the MLP's best
+            {"arch": "unet", "hidden": 16, "depth": 2, "precision": "fp32"},  # the default
+            {"arch": "unet", "hidden": 16, "depth": 2, "precision": "bf16"},
         ):
             config = replace(TrainConfig(objective=objective), **changes)
             gen = torch.Generator().manual_seed(0)
@@ -166,13 +170,18 @@ def training_roofline(steps: int = 200) -> list[dict]:
             seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
             flop = flop_per_step(config)
             out.append({
-                "network": f"{objective} {config.hidden}x{config.depth} {config.precision}",
+                "network": f"{objective} {_net_name(config)} {config.precision}",
                 "precision": config.precision,
                 "steps_per_s": steps / seconds,
                 "gflop_per_step": flop / 1e9,
                 "gflops": flop * steps / seconds / 1e9,
             })  # fmt: skip
     return out
+
+
+def _net_name(config) -> str:
+    """``MLP 256x4`` (width x blocks) or ``U-Net 16x2`` (base channels x levels)."""
+    return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
 
 
 def bench_policy(quick: bool = False) -> dict[str, float]:
@@ -243,8 +252,9 @@ def main() -> None:
             )
         rate = {row["network"]: row["steps_per_s"] for row in rows}
         for objective in ("regression", "mip"):
-            ratio = rate[f"{objective} 256x4 bf16"] / rate[f"{objective} 256x4 fp32"]
-            print(f"  {objective} 256x4: bf16 autocast {ratio:.2f}x the float32 steps/s")
+            for net in ("MLP 256x4", "U-Net 16x2"):
+                ratio = rate[f"{objective} {net} bf16"] / rate[f"{objective} {net} fp32"]
+                print(f"  {objective} {net}: bf16 autocast {ratio:.2f}x the float32 steps/s")
 
 
 if __name__ == "__main__":
