@@ -226,3 +226,18 @@ def test_ema_warmup_is_the_hand_computed_running_average():
         torch.testing.assert_close(p.detach(), a)
     assert train.ema_decay(0, 0.999, True) == pytest.approx(0.1)
     assert train.ema_decay(10_000, 0.999, True) == 0.999
+
+
+def test_the_contenders_are_drawn_against_time(tmp_path):
+    """``recipe_time.png`` is written once a contender has a curve point, and not before."""
+    from minipusht.studies import recipe_figures
+
+    point = {"seed": 0, "parameters": 1, "nfe": "", "step": 10, "train_seconds": 60.0,
+             "score": 0.5, "success": 0.1, "episode_steps": 300.0, "tflop": 0.1}  # fmt: skip
+    base = {"knob": "base", "setting": recipe.KNOBS["base"][0][0], "objective": "regression"}
+    recipe_figures.write_summary([base | point], tmp_path)
+    assert not (tmp_path / "recipe_time.png").exists()
+    knob, setting = recipe.CONTENDERS[1]
+    rows = [base | point, {"knob": knob, "setting": setting, "objective": "flow"} | point]
+    recipe_figures.write_summary(rows, tmp_path)
+    assert (tmp_path / "recipe_time.png").exists() and (tmp_path / "recipe.png").exists()

@@ -13,7 +13,8 @@ metric: mean over episodes of the maximum reward ``clip(coverage / 0.95, 0, 1)``
 numbers of Euler steps (knob ``nfe``, no training).
 
 Runs already in ``<out>/recipe_runs.csv`` are skipped, so the search resumes across sessions;
-``recipe.csv`` (the last point of every run) and ``recipe.png`` are rewritten from it.
+``recipe.csv`` (the last point of every run), ``recipe.png`` and ``recipe_time.png`` are
+rewritten from it (``recipe_figures``).
 Training seconds are measured per process while ``--jobs`` processes share the machine.
 """
 
@@ -124,11 +125,18 @@ KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
         ("flow t ~ logit-normal", COMBINED | BF16 | {"time_sampling": "logit_normal"}, None,
          ("flow",)),
         ("flow t ~ beta(1.5, 1)", COMBINED | BF16 | {"time_sampling": "beta"}, None, ("flow",)),
-        # float32: bf16 autocast does not speed this network's small convolutions up.
-        ("U-Net 16 ch., 2 levels", COMBINED | {"arch": "unet", "hidden": 16, "depth": 2}, None,
-         OBJECTIVES),
     ],
+    # The temporal U-Net in place of the MLP, on the combination's frames and EMA; float32, as
+    # bf16 autocast does not speed its small convolutions up (python -m minipusht.bench).
+    "unet": [("U-Net 16 ch., 2 levels", COMBINED | {"arch": "unet", "hidden": 16, "depth": 2},
+              None, OBJECTIVES)],
 }  # fmt: skip
+# The dotted reference curves of a knob's panel: the base, or for the knobs varied from the
+# bf16 combination that combination (knob "precision").
+REFERENCE = {k: ("precision", "combined, bf16 autocast") for k in ("budget", "on_combined", "unet")}
+# The contenders of the time figure (recipe_time.png): (knob, setting).
+CONTENDERS = (("budget", "combined, bf16, 60k steps"), ("unet", "U-Net 16 ch., 2 levels"))
+BUDGET_SECONDS = 600  # the recipe's target: one policy in <= 10 minutes on one core
 
 
 # Datasets the search makes itself (not shipped): name -> (style, episodes, ExpertConfig changes).
@@ -254,6 +262,8 @@ def cli(args) -> bool:
         path = common.out_dir("recipe", args.out) / "recipe_runs.csv"
         if not path.exists():
             raise FileNotFoundError(f"no recipe results at {path}")
+        from minipusht.studies.recipe_figures import table
+
         print(table(report.read_csv(path)))
         return False
     run(args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out, args.settings)
@@ -292,6 +302,8 @@ def run(
             pool.close()
     rows = report.read_csv(path) if path.exists() else []
     if rows:
+        from minipusht.studies.recipe_figures import write_summary
+
         write_summary(rows, out_dir)
     return rows
 
@@ -305,97 +317,3 @@ def _append(path: Path, new: list[dict]) -> list[dict]:
     """Add ``new`` rows to the CSV at ``path`` under its lock (several ``recipe`` processes may
     share one results folder) and return all its rows."""
     return records.rewrite_csv(path, lambda rows: rows + new)
-
-
-def table(rows: list[dict]) -> str:
-    """The final point of every run as a markdown table, base first, then knob by knob."""
-    lines = [
-        "| knob | setting | objective | score | success | steps | TFLOP | train s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in _final_points(_with_tflop(rows)):
-        lines.append(
-            f"| {r['knob']} | {r['setting']} | {r['objective']} | {float(r['score']):.3f} | "
-            f"{float(r['success']):.2f} | {r['step']} | {float(r['tflop']):.1f} | "
-            f"{float(r['train_seconds']):.0f} |"
-        )
-    return "\n".join(lines)
-
-
-def _final_points(rows: list[dict]) -> list[dict]:
-    """The last measured point of every run (and of every NFE read-out), in first-seen order."""
-    final: dict[tuple, dict] = {}
-    for r in rows:
-        key = (*_key(r), str(r.get("nfe", "")))
-        if key not in final or int(r["step"]) >= int(final[key]["step"]):
-            final[key] = r
-    return list(final.values())
-
-
-def _with_tflop(rows: list[dict]) -> list[dict]:
-    """Rows with their ``tflop`` (training compute so far) filled in where it is missing."""
-    configs = {(r["knob"], r["setting"], r["objective"]): r["config"] for r in runs()}
-    cost: dict[tuple, int] = {}
-    out = []
-    for r in rows:
-        key = ("base", KNOBS["base"][0][0], r["objective"]) if r["knob"] == "nfe" else (
-            r["knob"], r["setting"], r["objective"])  # fmt: skip
-        if str(r.get("tflop", "")) == "" and key in configs:
-            if key not in cost:
-                cost[key] = flop_per_step(configs[key])
-            r = r | {"tflop": round(int(r["step"]) * cost[key] / 1e12, 3)}
-        out.append(r)
-    return out
-
-
-def write_summary(rows: list[dict], out_dir: Path) -> None:
-    """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve."""
-    rows = _with_tflop(rows)
-    report.write_csv(out_dir / "recipe.csv", _final_points(rows))
-    plot(rows, out_dir / "recipe.png")
-
-
-def plot(rows: list[dict], path: Path) -> None:
-    """One panel per knob: score against training seconds, colour = objective, line style =
-    setting; the base runs drawn thin and grey-dashed in every panel for reference."""
-    knobs = [k for k in dict.fromkeys(r["knob"] for r in rows) if k not in ("base", "nfe")]
-    ncols = 4
-    nrows = max(1, -(-len(knobs) // ncols))
-    fig, axes = report.figure(nrows, ncols, figsize=(4.2 * ncols, 3.9 * nrows), squeeze=False)
-    colours = {"regression": "tab:blue", "flow": "tab:orange", "mip": "tab:green"}
-    styles = ("-", "--", "-.", ":")
-
-    def curve(ax, knob, setting, objective, **kw):
-        pts = [r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
-               (knob, setting, objective) and str(r["seed"]) == "0"]  # fmt: skip
-        if pts:
-            pts.sort(key=lambda r: int(r["step"]))
-            x = [float(r["tflop"]) for r in pts]
-            y = [float(r["score"]) for r in pts]
-            ax.plot(x, y, color=colours.get(objective, "k"), marker="o", ms=3, **kw)
-
-    flat = list(axes.flat)
-    for ax, knob in zip(flat, knobs, strict=False):
-        for objective in colours:
-            base = [r for r in rows if r["knob"] == "base" and r["objective"] == objective]
-            if base:
-                curve(ax, "base", base[0]["setting"], objective, lw=1, ls=":", alpha=0.6)
-        settings = list(dict.fromkeys(r["setting"] for r in rows if r["knob"] == knob))
-        for i, setting in enumerate(settings):
-            for objective in colours:
-                curve(ax, knob, setting, objective, ls=styles[i % len(styles)], lw=1.6)
-            ax.plot([], [], color="k", ls=styles[i % len(styles)], label=setting)
-        ax.plot([], [], color="grey", ls=":", label="base")
-        ax.set_title(knob)
-        ax.set_ylim(0, 1)
-        ax.set_xlabel("training compute (TFLOP, matmuls counted)")
-        ax.set_ylabel("score (mean max reward)")
-        ax.legend(fontsize=7, loc="upper left", frameon=False)
-        ax.grid(alpha=0.3)
-    for ax in flat[len(knobs) :]:
-        ax.axis("off")
-    fig.suptitle(
-        "Push-T recipe search, one knob at a time from the base (dotted): score on 100 "
-        "evaluation episodes; blue = regression, orange = flow, green = MIP"
-    )
-    report.save(fig, path)

@@ -1,0 +1,146 @@
+"""The recipe search's summary files: its markdown table, ``recipe.csv``, the learning curves of
+every knob (``recipe.png``) and the contenders against training seconds (``recipe_time.png``).
+``python -m minipusht recipe`` writes them (``write_summary``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from minipusht import report
+from minipusht.policies.training import flop_per_step
+from minipusht.studies.recipe import (
+    BUDGET_SECONDS,
+    CONTENDERS,
+    KNOBS,
+    REFERENCE,
+    _key,
+    runs,
+)
+
+COLOURS = {"regression": "tab:blue", "flow": "tab:orange", "mip": "tab:green"}
+
+
+def table(rows: list[dict]) -> str:
+    """The final point of every run as a markdown table, base first, then knob by knob."""
+    lines = [
+        "| knob | setting | objective | score | success | steps | TFLOP | train s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in _final_points(_with_tflop(rows)):
+        lines.append(
+            f"| {r['knob']} | {r['setting']} | {r['objective']} | {float(r['score']):.3f} | "
+            f"{float(r['success']):.2f} | {r['step']} | {float(r['tflop']):.1f} | "
+            f"{float(r['train_seconds']):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def _final_points(rows: list[dict]) -> list[dict]:
+    """The last measured point of every run (and of every NFE read-out), in first-seen order."""
+    final: dict[tuple, dict] = {}
+    for r in rows:
+        key = (*_key(r), str(r.get("nfe", "")))
+        if key not in final or int(r["step"]) >= int(final[key]["step"]):
+            final[key] = r
+    return list(final.values())
+
+
+def _with_tflop(rows: list[dict]) -> list[dict]:
+    """Rows with their ``tflop`` (training compute so far) filled in where it is missing."""
+    configs = {(r["knob"], r["setting"], r["objective"]): r["config"] for r in runs()}
+    cost: dict[tuple, int] = {}
+    out = []
+    for r in rows:
+        key = ("base", KNOBS["base"][0][0], r["objective"]) if r["knob"] == "nfe" else (
+            r["knob"], r["setting"], r["objective"])  # fmt: skip
+        if str(r.get("tflop", "")) == "" and key in configs:
+            if key not in cost:
+                cost[key] = flop_per_step(configs[key])
+            r = r | {"tflop": round(int(r["step"]) * cost[key] / 1e12, 3)}
+        out.append(r)
+    return out
+
+
+def write_summary(rows: list[dict], out_dir: Path) -> None:
+    """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve."""
+    rows = _with_tflop(rows)
+    report.write_csv(out_dir / "recipe.csv", _final_points(rows))
+    plot(rows, out_dir / "recipe.png")
+    if any((r["knob"], r["setting"]) in CONTENDERS for r in rows):
+        plot_time(rows, out_dir / "recipe_time.png")
+
+
+def plot_time(rows: list[dict], path: Path) -> None:
+    """The ``CONTENDERS``' learning curves against training seconds, beside the 10-minute
+    budget and the 0.9 target: counted FLOP flatter the U-Net, whose small convolutions run
+    far below the matmul peak, so time is the axis that decides."""
+    fig, ax = report.figure(figsize=(6.4, 4.2))
+    styles = ("--", "-")
+    for style, (knob, setting) in zip(styles, CONTENDERS, strict=True):
+        for objective, colour in COLOURS.items():
+            pts = sorted(
+                (r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
+                 (knob, setting, objective) and str(r["seed"]) == "0"),
+                key=lambda r: int(r["step"]),
+            )  # fmt: skip
+            if pts:
+                x = [float(r["train_seconds"]) / 60 for r in pts]
+                y = [float(r["score"]) for r in pts]
+                ax.plot(x, y, color=colour, ls=style, marker="o", ms=3, lw=1.6)
+        ax.plot([], [], color="k", ls=style, label=setting)
+    for objective, colour in COLOURS.items():
+        ax.plot([], [], color=colour, lw=4, label=objective)
+    ax.axvline(BUDGET_SECONDS / 60, color="grey", lw=1)
+    ax.axhline(0.9, color="grey", lw=1, ls=":")
+    ax.set(xlabel="training minutes, as measured (two or three processes sharing the two cores)",
+           ylabel="score (mean max reward)", ylim=(0, 1.02), xlim=(0, None))  # fmt: skip
+    ax.set_title("the recipe's contenders against time (seed 0, 100 episodes per point)",
+                 fontsize=9)  # fmt: skip
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    report.save(fig, path)
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """One panel per knob: score against training seconds, colour = objective, line style =
+    setting; the base runs drawn thin and grey-dashed in every panel for reference."""
+    knobs = [k for k in dict.fromkeys(r["knob"] for r in rows) if k not in ("base", "nfe")]
+    ncols = 4
+    nrows = max(1, -(-len(knobs) // ncols))
+    fig, axes = report.figure(nrows, ncols, figsize=(4.2 * ncols, 3.9 * nrows), squeeze=False)
+    colours = COLOURS
+    styles = ("-", "--", "-.", ":")
+
+    def curve(ax, knob, setting, objective, **kw):
+        pts = [r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
+               (knob, setting, objective) and str(r["seed"]) == "0"]  # fmt: skip
+        if pts:
+            pts.sort(key=lambda r: int(r["step"]))
+            x = [float(r["tflop"]) for r in pts]
+            y = [float(r["score"]) for r in pts]
+            ax.plot(x, y, color=colours.get(objective, "k"), marker="o", ms=3, **kw)
+
+    flat = list(axes.flat)
+    for ax, knob in zip(flat, knobs, strict=False):
+        ref_knob, ref_setting = REFERENCE.get(knob, ("base", KNOBS["base"][0][0]))
+        for objective in colours:
+            curve(ax, ref_knob, ref_setting, objective, lw=1, ls=":", alpha=0.6)
+        settings = list(dict.fromkeys(r["setting"] for r in rows if r["knob"] == knob))
+        for i, setting in enumerate(settings):
+            for objective in colours:
+                curve(ax, knob, setting, objective, ls=styles[i % len(styles)], lw=1.6)
+            ax.plot([], [], color="k", ls=styles[i % len(styles)], label=setting)
+        ax.plot([], [], color="grey", ls=":", label="base" if ref_knob == "base" else ref_setting)
+        ax.set_title(knob)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("training compute (TFLOP, matmuls counted)")
+        ax.set_ylabel("score (mean max reward)")
+        ax.legend(fontsize=7, loc="upper left", frameon=False)
+        ax.grid(alpha=0.3)
+    for ax in flat[len(knobs) :]:
+        ax.axis("off")
+    fig.suptitle(
+        "Push-T recipe search, one knob at a time from a reference (dotted): score on 100 "
+        "evaluation episodes; blue = regression, orange = flow, green = MIP"
+    )
+    report.save(fig, path)
