@@ -218,6 +218,7 @@ def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():
             module = objectives.get(e.config.objective)
             assert e.config.variant is None or e.config.variant in module.VARIANTS
             data.resolve(e.dataset)
+            ChunkPolicy.build_net(e.config)  # e.g. a chunk the U-Net's levels cannot halve
     # A field added to TrainConfig at its default leaves the cache key (and so every
     # shipped checkpoint) unchanged.
     sha = data.load(training.DEFAULT_DATA).sha256
