@@ -1,0 +1,77 @@
+"""The claims registry (``toyexp.claims``) against the README and the tree: the README's table is
+the registry's, every claim ID appears once, and every command, result file and notebook a row
+names exists (commands are parsed by their own CLI's parser, so a renamed option fails here)."""
+
+import importlib.util
+import shlex
+from pathlib import Path
+
+import pytest
+
+from toyexp import claims
+from toyexp.claims_list import CLAIMS
+
+IDS = ["T1", "T2", "T3", "T4", "E1", "E2", "E3", "M1", "M2", "M3", "C1", "C2", "C3", "C4",
+       "A1", "A2", "A3", "A4", "R1", "R2", "P1", "P2", "P3", "P4", "P5", "D1", "S1"]  # fmt: skip
+CLAIMS_MD = claims.REPO.parent / "shared" / "CLAIMS.md"  # beside a checkout, when present
+
+
+def test_the_readme_claims_table_is_the_registrys():
+    """Edit ``toyexp/claims_list.py``, then ``python -m toyexp.claims --write``."""
+    assert claims.readme_table(claims.README.read_text()) == claims.table()
+
+
+def test_every_claim_id_once_in_the_claims_list_order():
+    assert [c.id for c in CLAIMS] == IDS
+    if CLAIMS_MD.exists():
+        text = CLAIMS_MD.read_text()
+        assert all(f"**{i}**" in text for i in IDS)
+
+
+def _parse(command: str) -> None:
+    """Parse ``command`` with its CLI's own parser (exits 2 on an unknown option)."""
+    argv = shlex.split(command)
+    assert argv[:2] == ["python", "-m"], command
+    module, args = argv[2], argv[3:]
+    assert importlib.util.find_spec(module) is not None, f"no module {module}"
+    if module == "minipusht":
+        from minipusht.__main__ import build_parser
+
+        build_parser().parse_args(args)
+    elif module == "toyexp":
+        from toyexp.__main__ import parse_args
+
+        parse_args(args)
+    elif module == "theory":
+        from theory.__main__ import parse_args
+
+        parse_args(args)
+
+
+@pytest.mark.parametrize("claim", CLAIMS, ids=[c.id for c in CLAIMS])
+def test_every_command_file_and_notebook_named_exists(claim):
+    for command in claim.commands:
+        _parse(command)
+    paths = [*claim.results, claim.notebook, claim.section.split("#")[0]]
+    for path in filter(None, paths):
+        assert (claims.REPO / path).exists(), f"{claim.id}: {path} does not exist"
+    assert claim.verdict.startswith(("**", "*")), f"{claim.id}: the verdict leads in bold"
+
+
+def test_write_readme_replaces_only_the_table(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"head\n{claims.BEGIN}\nold\n{claims.END}\ntail\n")
+    assert claims.write_readme(readme)
+    text = readme.read_text()
+    assert text.startswith("head\n") and text.endswith(f"{claims.END}\ntail\n")
+    assert claims.readme_table(text) == claims.table()
+    assert not claims.write_readme(readme)  # nothing left to change
+    with pytest.raises(ValueError, match="markers"):
+        claims.readme_table("no table here")
+
+
+def test_cells_stay_short():
+    """A claims-table cell is two or three sentences; the full numbers live in the results."""
+    for c in CLAIMS:
+        assert len(c.ours) <= 420, f"{c.id}: 'ours' is {len(c.ours)} characters"
+        assert Path(c.section.split("#")[0]).suffix in ("", ".md"), c.id

@@ -1,0 +1,241 @@
+"""The registry's rows (``toyexp.claims``): one ``Claim`` per claim ID, in the order of the
+claims list. Numbers here are copied from the committed results they link; when a result is
+regenerated, its row is rewritten and the README table with ``python -m toyexp.claims --write``."""
+
+from toyexp.claims import Claim
+
+TOY = "toyexp/results/README.md"
+PUSHT = "minipusht/results/README.md"
+POP = "python -m toyexp.population"
+STALE = "previous physics and undertrained policies, rerun pending"
+
+CLAIMS = [
+    Claim(
+        "T1", "regression = single-step denoising; its optimum is E[a|o]",
+        "Bimodal toy (a = ±1, E[a|o] = 0.7 o): regression within 0.065 of E[a|o] on the grid, "
+        "every output between the modes; unimodal toy error 0.018.",
+        (POP,), "**reproduced**", ("toyexp/results/population.csv",), TOY,
+        "tutorial/00_taxonomy.ipynb",
+    ),
+    Claim(
+        "T2", "SF feeds z ~ N(0, I) at t = 0; its optimum is still E[a|o]",
+        "SF within 0.047 of E[a|o]; its output sd over z is 0.005 (flow: 0.96).",
+        (POP,), "**reproduced**", ("toyexp/results/population.csv",), TOY,
+    ),
+    Claim(
+        "T3", "flow reproduces a bimodal a|o; regression, SF and first passes collapse to the "
+        "mean; MIP's two-pass output sits off its training data",
+        "Flow's mode fraction within 0.028 of p(o); every first pass within 0.04-0.09 of "
+        "E[a|o]. MIP's second pass, handed t*·E[a|o] between the modes, snaps to the majority "
+        "mode (0.91 at o = 0.6, E[a|o] = 0.42).",
+        (POP,), "**reproduced**", ("toyexp/results/population.csv",), TOY,
+    ),
+    Claim(
+        "T4", "MIP, RR and the MIP variants are deterministic; TSD uses noise yet fits no "
+        "distribution",
+        "Output sd across noise draws exactly 0 for all six; TSD samples with sd 0.47 but puts "
+        "95% of its samples in the mode that holds 71% of the data.",
+        (POP,), "**reproduced**", ("toyexp/results/population.csv",), TOY,
+    ),
+    Claim(
+        "E1", "sin(1/x), N = 1024, 4-layer MLP: neither regression nor flow fits the high "
+        "frequencies; flow(z = 0) ≈ regression",
+        "1000 steps, 3 seeds, MSE on |x| < 0.1: regression 0.508 ± 0.053, flow z = 0 "
+        "0.503 ± 0.011, predicting 0: 0.520. With 10x training or FiLM regression starts to "
+        "fit the band and flow does not.",
+        ("python -m toyexp --task sin_inverse",),
+        "**reproduced** at the default budget; with longer training regression, not flow, fits "
+        "more", ("toyexp/results/default/sin_inverse-paper_summary.csv",), TOY,
+        "tutorial/02_expressivity.ipynb",
+    ),
+    Claim(
+        "E2", "Theorem: for kappa-log-concave a|o, flow's Lipschitz constant is at most "
+        "sqrt(1 + 1/k) times the drift's; rests on a contractivity bound and lemmas",
+        "All three forms hold on 10 Gaussian families and log-concave mixtures (an equality for "
+        "constant isotropic Sigma). One lemma is false as printed (violated at 45,708 of 74,250 "
+        "grid points); corrected with the logarithmic norm it holds and the theorem survives.",
+        ("python -m theory",),
+        "**partly**: theorem reproduced; one supporting lemma false as printed (corrected)",
+        ("theory/results/README.md",), "theory/results/README.md",
+        "tutorial/04_lipschitz_bound.ipynb",
+    ),
+    Claim(
+        "E3", "policy Lipschitz (zeroth order, action perturbation), Push-T state: regression "
+        "0.90, flow 0.45",
+        "100 critical states x 64 perturbations, 3 seeds, recipe policies. As printed: "
+        "regression 9.94 ± 0.38, flow 8.96 ± 0.25; by finite difference in the observation: "
+        "regression 1.44, MIP 1.50, flow 2.57.",
+        ("python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results",),
+        "**not reproduced**: by the finite difference flow is the steepest policy",
+        ("minipusht/results/lipschitz.csv",),
+        f"{PUSHT}#e3-policy-lipschitz-constants-lipschitz",
+    ),
+    Claim(
+        "M1", "flow with z = 0 / z ~ N / mean z, Push-T: 0.97 / 0.97 / 0.95",
+        "Recipe flow, 3 seeds x 100 episodes, score 0.430 / 0.785 / 0.664.",
+        ("python -m minipusht mean_action --seeds 0 1 2 --out minipusht/results",),
+        "**not reproduced**: the deterministic read-outs lose",
+        ("minipusht/results/mean_action.csv",),
+        f"{PUSHT}#m1-flows-sampling-noise-mean_action", "tutorial/06_minipusht.ipynb",
+    ),
+    Claim(
+        "M2", "the flow-over-regression gap persists on a z = 0 relabelling (0.78 vs 0.58 -> "
+        "0.72 vs 0.64)",
+        "No relabelling possible then: 0 of 200 flow rollouts succeeded. Analogue, multimodal "
+        "vs deterministic expert data: no flow-over-regression gap on either.",
+        ("python -m minipusht deterministic",), f"**not testable** ({STALE})",
+        ("minipusht/results/deterministic.csv",),
+        f"{PUSHT}#m2-a-deterministic-relabelling-deterministic",
+    ),
+    Claim(
+        "M3", "one cluster of sampled actions at symmetric states; Q does not separate clusters",
+        "256 flow samples at the 4 most ambiguous states: 2-means separation 2.08 vs 1.97 for "
+        "a same-covariance Gaussian; Q differs between the halves by 0.36 of its std.",
+        ("python -m minipusht clusters",), f"**reproduced** ({STALE})",
+        ("minipusht/results/clusters.csv",),
+        f"{PUSHT}#m3-one-cluster-of-samples-at-ambiguous-states-clusters",
+    ),
+    Claim(
+        "C1", "MIP ≈ TSD ≈ flow > regression ≈ SF ≥ RR; MIP-NoSup, MIP-Dagger worse than MIP "
+        "(Tool-Hang: TSD 0.80, MIP 0.80, MIP-NoSup 0.42, MIP-Dagger 0.64, RR 0.54, SF 0.54)",
+        "3 seeds, success: MIP 0.21, RR[appendix] 0.20, regression 0.18, MIP-NoSup 0.16, "
+        "MIP-Dagger 0.10, SF 0.08, TSD 0.02, flow 0.00.",
+        ("python -m minipusht variants --seeds 0 1 2",
+         "python -m minipusht precision --seeds 0 1 2"),
+        f"**partly**: MIP > MIP-NoSup, MIP-Dagger; TSD and flow worst ({STALE})",
+        ("minipusht/results/variants.csv", "minipusht/results/precision.csv"),
+        f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
+    ),
+    Claim(
+        "C2", "only MIP and flow improve with NFE",
+        "Recipe policies, 3 seeds: MIP success 0.81 -> 0.94 (NFE 1 -> 2); flow score 0.52 / "
+        "0.59 / 0.79 / 0.89 (NFE 1 / 3 / 9 / 20); straight flow flat.",
+        ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",), "**reproduced**",
+        ("minipusht/results/nfe.csv",), f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
+    ),
+    Claim(
+        "C3", "noise in the observation (MIP-Obs, MIP-Dagger-Obs) degrades",
+        "3 seeds, success: MIP-Obs 0.04 vs MIP 0.21; MIP-Dagger-Obs 0.14 vs MIP-Dagger 0.10.",
+        ("python -m minipusht variants --seeds 0 1 2",),
+        f"**partly**: degrades MIP, not MIP-Dagger ({STALE})",
+        ("minipusht/results/variants.csv",),
+        f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
+    ),
+    Claim(
+        "C4", "L1 helps regression; the ordering holds under L1 and L2",
+        "3 seeds, success L1 vs L2: regression 0.18 vs 0.18, MIP 0.37 vs 0.21, flow 0.01 vs "
+        "0.00.",
+        ("python -m minipusht loss --seeds 0 1 2",),
+        f"**partly**: L1 helps MIP, not regression ({STALE})", ("minipusht/results/loss.csv",),
+        f"{PUSHT}#c4-l1-against-l2-loss",
+    ),
+    Claim(
+        "A1", "off-manifold norm: flow 0.032 < MIP 0.043 < regression 0.058",
+        "100 demo states x 8 perturbations, k = 4 nearest training chunks, 3 seeds: MIP 0.217 ≈ "
+        "regression 0.223 < RR 0.232 < SF 0.235 < flow 0.393.",
+        ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: MIP below SF and RR; flow furthest, not closest",
+        ("minipusht/results/off_manifold.csv",),
+        f"{PUSHT}#a1-a2-off-manifold-norm-and-validation-error-off_manifold",
+    ),
+    Claim(
+        "A2", "validation loss does not predict success",
+        "Straight flow has the lowest validation MSE and the lowest score of the one- and "
+        "two-pass policies; flow's MSE is flat in NFE while its score climbs 0.52 -> 0.89.",
+        ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",
+         "python -m minipusht nfe --seeds 0 1 2 --out minipusht/results"),
+        "**reproduced**", ("minipusht/results/off_manifold.csv", "minipusht/results/nfe.csv"),
+        f"{PUSHT}#a1-a2-off-manifold-norm-and-validation-error-off_manifold",
+    ),
+    Claim(
+        "A3", "toys (authors' report): regression lowest reconstruction error; flow family lower "
+        "off-subspace error",
+        "`--full`, 3 seeds: regression has the lowest reconstruction L2 (0.0045) in 3 of 4 "
+        "settings; on the geometric metrics MIP or the toy code's SF is lowest, flow matching "
+        "never.",
+        ("python -m toyexp --full",),
+        "**reproduced** (reconstruction); **partly** (off-subspace: MIP and SF, not flow)",
+        ("toyexp/results/README.md",), TOY, "tutorial/03_manifold_adherence.ipynb",
+    ),
+    Claim(
+        "A4", "noise stabilises iteration: RR brittle, MIP corrects",
+        "First pass perturbed by delta xi, 3 seeds: second-pass MSE at delta 1.0 RR 0.51, MIP "
+        "0.12, TSD 0.17; closed-loop success at delta 0 / 0.1: RR 0.09 / 0.02, MIP 0.21 / 0.21.",
+        ("python -m minipusht stabilise --seeds 0 1 2",), f"**reproduced** ({STALE})",
+        ("minipusht/results/stabilise.csv",),
+        f"{PUSHT}#a4-noise-makes-the-second-pass-robust-stabilise",
+        "tutorial/07_closed_loop_analyses.ipynb",
+    ),
+    Claim(
+        "R1", "ridge surrogate closed forms (B, C, rho_i, Phi) and their special cases",
+        "All 20 formulas exact in sympy; block formulas to 0.0034 x (1e3 eps cond) on random SPD "
+        "covariances; Monte Carlo converges at slope -0.5. Caveat: c_2 = 0 => B = 0 needs "
+        "eta > 0 or lambda > 0.",
+        ("python -m theory",), "**reproduced**", ("theory/results/README.md",),
+        "theory/results/README.md", "tutorial/05_ridge_surrogate.ipynb",
+    ),
+    Claim(
+        "R2", "the composed map is a smooth spectral shrinker, not a projection",
+        "Factor in (0, 1] and decreasing in s_i, exactly. With action noise along a subspace the "
+        "second pass's error response is a projection (to 3e-16), and with MIP's real first "
+        "pass the factor is constant in s_i.",
+        ("python -m theory",),
+        "**partly**: shrinkage reproduced; the surrogate is less faithful to MIP than presented",
+        ("theory/results/README.md",), "theory/results/README.md",
+    ),
+    Claim(
+        "P1", "Push-T state: regression ≈ flow ≈ MIP (appendix table, score, best checkpoint: "
+        "0.92-0.95 / 0.91-0.98 / 0.94-0.97)",
+        "MLP recipe, 3 seeds x 100 episodes, score: MIP 0.982, regression 0.946, flow 0.785.",
+        ("python -m minipusht p1 --jobs 2 --ship --out minipusht/results",),
+        "**partly**", ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv"),
+        f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
+    ),
+    Claim(
+        "P2", "more flow steps go around the T",
+        "Planned waypoints inside the T, recipe flow, 3 seeds: 0.236 / 0.249 / 0.240 / 0.232 at "
+        "NFE 1 / 3 / 9 / 20; the expert's own chunks 0.260.",
+        ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",),
+        "**not reproduced**: no trend with the number of steps",
+        ("minipusht/results/nfe_runs.csv", "minipusht/results/nfe_chunks.png"),
+        f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
+    ),
+    Claim(
+        "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
+        "8 / 16 / 32)",
+        "VINN-style lookup on the 1000 demos, success 0.32 / 0.39 / 0.46 / 0.39: at least level "
+        "with the best learned policy of each chunk length then.",
+        ("python -m minipusht knn",), f"**not reproduced** ({STALE})",
+        ("minipusht/results/knn.csv",), f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
+    ),
+    Claim(
+        "P4", "chunk length matters more than the objective",
+        "Chunk 1 / 8 / 16 / 32, seed 0, success: regression 0.08 / 0.12 / 0.32 / 0.03, MIP 0.15 "
+        "/ 0.38 / 0.18 / 0.04, flow 0 throughout.",
+        ("python -m minipusht chunk",), f"**reproduced**, one seed ({STALE})",
+        ("minipusht/results/chunk.csv",), f"{PUSHT}#p4-chunk-length-chunk",
+    ),
+    Claim(
+        "P5", "dataset quality: GCPs stay above regression, though they lose more",
+        "200 demos per expert style, seed 0, success: MIP above regression for every style; "
+        "flow near 0 throughout.",
+        ("python -m minipusht quality",), f"**partly** ({STALE})",
+        ("minipusht/results/quality.csv",), f"{PUSHT}#p5-dataset-quality-quality",
+    ),
+    Claim(
+        "D1", "deterministic policies are as diverse as stochastic flow",
+        "Route around the T from 100 shared states, multimodal data, 2 seeds: entropy expert "
+        "1.55 bits, regression 1.49, MIP 1.50, flow z ~ N 1.29, flow z = 0 0.88.",
+        ("python -m minipusht diversity --seeds 0 1",), f"**reproduced** ({STALE})",
+        ("minipusht/results/diversity.csv",), f"{PUSHT}#d1-behaviour-diversity-diversity",
+    ),
+    Claim(
+        "S1", "at 2 steps MIP matches or beats shortcut policies distilled from a flow (CTM, LMD; "
+        "Tool-Hang average MIP 0.64-0.88, CTM 0.26-0.37, LMD 0.52) in about half CTM's time",
+        "Toy tasks, 3 seeds, 2 NFE, L2: MIP 0.044 / 0.167 / 0.024 against CTM 0.138 / 0.443 / "
+        "0.207, LMD and MeanFlow higher still; CTM trains 2.0-2.3x MIP's time end to end.",
+        ("python -m toyexp --shortcuts --jobs 1", "python -m toyexp.population --shortcuts"),
+        "**reproduced** on the toy tasks; closed loop not tested",
+        ("toyexp/results/shortcuts/shortcuts.csv",), TOY,
+    ),
+]  # fmt: skip
