@@ -11,8 +11,8 @@ and every metric.
 """
 
 import argparse
+import functools
 import math
-import multiprocessing
 import os
 import shlex
 import sys
@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import records, tasks
+from . import records, sweep, tasks
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -34,7 +34,7 @@ from .runner import (
     parse_spec,
     plot_steps,
     reference_rows,
-    run_job,
+    run_job_portable,
     summarize,
     table,
     task_configs,
@@ -182,42 +182,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def _portable(job):
-    """``run_job`` with predictions as numpy arrays, cheap to send between processes."""
-    result = run_job(job)
-    result["preds"] = {
-        label: {k: None if v is None else v.numpy() for k, v in p.items()}
-        for label, p in result["preds"].items()
-    }
-    return result
-
-
-def _init_worker() -> None:
-    torch.set_num_threads(1)
-
-
-def _init_timed_worker(jobs) -> None:
-    torch.set_num_threads(1)
-    warm_up(jobs)
-
-
 def execute(jobs, workers: int, progress: bool, timed: bool = False) -> list[dict]:
-    """Run ``jobs`` (in ``workers`` processes when > 1) with a progress bar; ``timed``: warm
-    each process up first (``warm_up``), for training times that compare."""
+    """Run ``jobs`` (in ``workers`` processes when > 1, ``toyexp.sweep``) with a progress bar;
+    ``timed``: warm each process up first (``warm_up``), for training times that compare."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
     results = []
-    if timed and workers == 1:
-        warm_up(jobs)
-    if workers == 1:
-        for job in jobs:
-            results.append(_portable(job))
-            bar.update()
-    else:
-        init, initargs = (_init_timed_worker, (jobs,)) if timed else (_init_worker, ())
-        with multiprocessing.get_context().Pool(workers, init, initargs) as pool:
-            for result in pool.imap_unordered(_portable, jobs):
-                results.append(result)
-                bar.update()
+    setup = functools.partial(warm_up, jobs) if timed else None
+    for result in sweep.run(run_job_portable, jobs, workers, ordered=False, setup=setup):
+        results.append(result)
+        bar.update()
     bar.close()
     return results
 

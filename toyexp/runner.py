@@ -315,6 +315,17 @@ def run_job(job: Job) -> dict:
     return {"job": job, "rows": rows, "preds": preds}
 
 
+def run_job_portable(job: Job) -> dict:
+    """``run_job`` with predictions as numpy arrays, cheap to send between processes (a module
+    function, not one of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
+    result = run_job(job)
+    result["preds"] = {
+        label: {k: None if v is None else v.numpy() for k, v in p.items()}
+        for label, p in result["preds"].items()
+    }
+    return result
+
+
 def reference_rows(task: str, config: str, seeds) -> list[dict]:
     """Rows for predictions needing no training: ``ref:truth`` (the target itself),
     ``ref:zero`` (0 everywhere) and ``ref:gaussian`` (i.i.d. N(0, rms^2) with the target's

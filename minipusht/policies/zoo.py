@@ -13,12 +13,11 @@ the building blocks here.
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing
 from dataclasses import dataclass, replace
 
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import DEFAULT_DATA, find_checkpoint, train
+from toyexp import sweep
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -77,25 +76,19 @@ def load(e: Entry):
     return train(e.config, e.dataset, e.seed, progress=False)[0]
 
 
-def _train_one(task: tuple[Entry, bool, int | None]) -> tuple[str, float]:
-    e, progress, threads = task
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
+def _train_one(task: tuple[Entry, bool]) -> tuple[str, float]:
+    e, progress = task
     _, meta = train(e.config, e.dataset, e.seed, progress=progress)
     return e.label, float(meta["train_seconds"])
 
 
 def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
-    """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each)."""
+    """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each;
+    on the executor of ``toyexp.sweep.use`` when one is set)."""
     missing = list(dict.fromkeys(e for e in entries if not is_cached(e)))
     if not missing:
         return
     print(f"training {len(missing)} policies ({jobs} at a time)", flush=True)
-    threads = 1 if jobs > 1 else None
-    tasks = [(e, progress and jobs == 1, threads) for e in missing]
-    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
-    with pool or contextlib.nullcontext():
-        for label, seconds in (pool.imap_unordered if pool else map)(_train_one, tasks):
-            print(f"  trained {label} in {seconds:.0f} s", flush=True)
+    tasks = [(e, progress and jobs == 1) for e in missing]
+    for label, seconds in sweep.run(_train_one, tasks, jobs, ordered=False):
+        print(f"  trained {label} in {seconds:.0f} s", flush=True)

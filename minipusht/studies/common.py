@@ -9,12 +9,12 @@ episodes (``report.mean_std``). Chunked policies execute half their chunk before
 
 from __future__ import annotations
 
-import multiprocessing
 from pathlib import Path
 
 from minipusht import report
 from minipusht.policies import Policy, zoo
 from minipusht.policies.evaluation import evaluate
+from toyexp import sweep
 
 
 def out_dir(name: str, out: str | Path | None = None) -> Path:
@@ -36,11 +36,7 @@ def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
 
 def _evaluate_entry(task) -> list[dict]:
     """The rows of one entry (worker of ``evaluate_entries``)."""
-    e, episodes, key, evals, threads = task
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
+    e, episodes, key, evals = task
     policy = zoo.load(e)
     rows = []
     for extra, kwargs in evals(e) if evals else [({}, {})]:
@@ -56,11 +52,8 @@ def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list
     that many entries at once in worker processes (one torch thread each; ``key`` and ``evals``
     must then be module-level functions); the rows keep the order of ``entries``."""
     zoo.prepare(entries, jobs, progress)
-    tasks = [(e, episodes, key, evals, 1 if jobs > 1 else None) for e in entries]
-    if jobs <= 1 or len(entries) <= 1:
-        return [row for task in tasks for row in _evaluate_entry(task)]
-    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-        return [row for rows in pool.map(_evaluate_entry, tasks, chunksize=1) for row in rows]
+    tasks = [(e, episodes, key, evals) for e in entries]
+    return [row for rows in sweep.run(_evaluate_entry, tasks, jobs) for row in rows]
 
 
 def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]) -> list[dict]:

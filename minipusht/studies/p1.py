@@ -22,8 +22,6 @@ The paper's number for Push-T is the mean over episodes of the episode's maximum
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing
 import shutil
 import time
 from pathlib import Path
@@ -37,6 +35,7 @@ from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
 from minipusht.report import paired_differences, write_csv
 from minipusht.studies import common
+from toyexp import sweep
 
 CLAIMS = ("P1",)
 SUMMARY = "regression, flow, MIP, straight flow, residual regression x 3 seeds"
@@ -93,11 +92,7 @@ def _config(objective: str, steps: int | None) -> TrainConfig:
 
 def _one(task: tuple) -> dict:
     """Train (or load) and evaluate one (objective, seed); a top-level function for workers."""
-    objective, seed, episodes, dataset, steps, progress, threads = task
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
+    objective, seed, episodes, dataset, steps, progress = task
     policy, meta = train(_config(objective, steps), dataset, seed, progress=progress)
     result = evaluate(policy, episodes, seed=0, nfe=NFE.get(objective), progress=progress)
     return {
@@ -131,18 +126,15 @@ def run(
     out_dir = common.out_dir("p1", out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    threads = 1 if jobs > 1 else None
     tasks = [
-        (objective, seed, episodes, dataset, steps, progress and jobs == 1, threads)
+        (objective, seed, episodes, dataset, steps, progress and jobs == 1)
         for objective in OBJECTIVES
         for seed in seeds
     ]
     rows = []
-    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
-    with pool or contextlib.nullcontext():
-        for row in (pool.imap if pool else map)(_one, tasks):
-            rows.append(row)
-            _report(row)
+    for row in sweep.run(_one, tasks, jobs):
+        rows.append(row)
+        _report(row)
     for row in rows:
         path = Path(row["checkpoint"])
         if ship and path.parent != SHIPPED_DIR:

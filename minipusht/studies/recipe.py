@@ -20,7 +20,6 @@ Training seconds are measured per process while ``--jobs`` processes share the m
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,7 +28,7 @@ from minipusht import report
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import flop_per_step
 from minipusht.studies import common
-from toyexp import records
+from toyexp import records, sweep
 
 CLAIMS = ()  # not a claim: the recipe every other study's policies are trained with
 SUMMARY = "the training-recipe search: score against training time, one knob at a time"
@@ -285,21 +284,16 @@ def run(
     ]
     print(f"recipe: {len(todo)} runs to train (results in {path})", flush=True)
     start = time.perf_counter()
-    pool = multiprocessing.get_context("spawn").Pool(jobs) if jobs > 1 else None
-    try:
-        for last, extra in (pool.imap_unordered if pool else map)(_run_one, todo):
-            if last is None:
-                continue
-            rows = _append(path, extra) if extra else report.read_csv(path)
-            print(
-                f"  {last['knob']:13s} {last['setting']:30s} {last['objective']:10s} "
-                f"score {last['score']:.3f} success {last['success']:.2f} "
-                f"({last['train_seconds']:.0f} s, {time.perf_counter() - start:.0f} s so far)",
-                flush=True,
-            )
-    finally:
-        if pool is not None:
-            pool.close()
+    for last, extra in sweep.run(_run_one, todo, jobs, ordered=False):
+        if last is None:
+            continue
+        rows = _append(path, extra) if extra else report.read_csv(path)
+        print(
+            f"  {last['knob']:13s} {last['setting']:30s} {last['objective']:10s} "
+            f"score {last['score']:.3f} success {last['success']:.2f} "
+            f"({last['train_seconds']:.0f} s, {time.perf_counter() - start:.0f} s so far)",
+            flush=True,
+        )
     rows = report.read_csv(path) if path.exists() else []
     if rows:
         from minipusht.studies.recipe_figures import write_summary
