@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toyexp import records
 from toyexp.records import read_csv, write_csv
 
 __all__ = [
@@ -33,26 +34,12 @@ OUTPUTS_DIR = Path(__file__).resolve().parent.parent / "outputs" / "minipusht"
 
 
 def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> list[dict]:
-    """Group ``rows`` by the keys ``by``; per group: ``n`` and mean / sample std (ddof 1) of
-    each key in ``values``. Groups keep their first-seen order. A group of one row takes the
-    row's ``<value>_se`` (e.g. a success rate's binomial standard error over episodes) as its
-    std where there is one, else 0; ``error`` says which."""
-    groups: dict[tuple, list[dict]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row[k] for k in by), []).append(row)
-    out = []
-    for key, mine in groups.items():
-        summary = dict(zip(by, key, strict=True)) | {"n": len(mine)}
-        for name in values:
-            x = np.array([float(r[name]) for r in mine])
-            summary[f"{name}_mean"] = round(float(x.mean()), 4)
-            if len(x) > 1:
-                std = float(x.std(ddof=1))
-            else:
-                std = float(mine[0].get(f"{name}_se", 0.0))
-            summary[f"{name}_std"] = round(std, 4)
-        summary["error"] = "std over seeds" if len(mine) > 1 else "s.e. over episodes (1 seed)"
-        out.append(summary)
+    """``records.mean_std`` to 4 digits (a one-seed group takes its ``<value>_se`` as std),
+    with ``error`` saying which spread the std is."""
+    out = records.mean_std(rows, by, values, digits=4)
+    for summary in out:
+        several = summary["n"] > 1
+        summary["error"] = "std over seeds" if several else "s.e. over episodes (1 seed)"
     return out
 
 

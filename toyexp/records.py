@@ -1,4 +1,5 @@
-"""Result files every experiment command writes: CSV tables and the ``run.txt`` record.
+"""Result files every experiment command writes: CSV tables, their mean ± std summary over
+seeds, and the ``run.txt`` record.
 
 Shared by ``python -m toyexp`` and the ``python -m minipusht`` studies, so that a results
 folder reads the same whichever command wrote it.
@@ -8,7 +9,9 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import math
 import shlex
+import statistics
 import subprocess
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +36,41 @@ def write_csv(path: Path, rows: list[dict], float_format: str | None = None) -> 
                        for k, v in row.items()}  # fmt: skip
             writer.writerow(row)
     partial.replace(path)
+
+
+def mean_std(
+    rows: list[dict],
+    by: tuple[str, ...],
+    values: tuple[str, ...] | None = None,
+    *,
+    skip: tuple[str, ...] = (),
+    digits: int | None = None,
+) -> list[dict]:
+    """The one summary over seeds: group ``rows`` by the keys ``by`` (groups in first-seen
+    order); per group ``n`` and, for each key of ``values`` (default: every key of the group's
+    first row outside ``by`` and ``skip``), ``<key>_mean`` and ``<key>_std``: the sample std
+    (ddof 1), NaNs left out. A group with one value has no spread: its std is the row's
+    ``<key>_se`` (e.g. a success rate's binomial standard error over episodes) where there is
+    one, else 0. ``digits`` rounds both."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in by), []).append(row)
+    out = []
+    for key, members in groups.items():
+        summary = dict(zip(by, key, strict=True)) | {"n": len(members)}
+        names = values or [k for k in members[0] if k not in by and k not in skip]
+        for name in names:
+            x = [float(m[name]) for m in members if not math.isnan(float(m[name]))]
+            mean = statistics.fmean(x) if x else math.nan
+            if len(x) > 1:
+                std = statistics.stdev(x)
+            else:
+                std = float(members[0].get(f"{name}_se", 0.0)) if len(members) == 1 else 0.0
+            if digits is not None:
+                mean, std = round(mean, digits), round(std, digits)
+            summary[f"{name}_mean"], summary[f"{name}_std"] = mean, std
+        out.append(summary)
+    return out
 
 
 def read_csv(path: Path) -> list[dict]:

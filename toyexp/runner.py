@@ -36,7 +36,6 @@ Flow-map objectives (``OBS_EXTRA``) get a network with that many more observatio
 
 import math
 import re
-import statistics
 import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
@@ -45,7 +44,7 @@ from pathlib import Path
 
 import torch
 
-from . import nets, objectives, tasks, train
+from . import nets, objectives, records, tasks, train
 
 CONDS = ("film", "concat")
 LOSSES = ("l2", "l1")
@@ -362,20 +361,9 @@ RUN_KEYS = ("seed", "train_s", "eval_s", "final_loss")
 
 def summarize(rows: list[dict]) -> list[dict]:
     """Mean and standard deviation over seeds of every metric, one row per group of
-    ``GROUP_KEYS``, in first-seen order. Keys ``<metric>_mean``, ``<metric>_std``, ``n``."""
-    groups: dict[tuple, list[dict]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row[k] for k in GROUP_KEYS), []).append(row)
-    out = []
-    for key, members in groups.items():
-        summary = dict(zip(GROUP_KEYS, key, strict=True)) | {"n": len(members)}
-        metrics = [k for k in members[0] if k not in GROUP_KEYS and k != "seed"]
-        for metric in metrics:
-            values = [float(m[metric]) for m in members if not math.isnan(float(m[metric]))]
-            summary[f"{metric}_mean"] = statistics.fmean(values) if values else math.nan
-            summary[f"{metric}_std"] = statistics.stdev(values) if len(values) > 1 else 0.0
-        out.append(summary)
-    return out
+    ``GROUP_KEYS``, in first-seen order (``records.mean_std``). Keys ``<metric>_mean``,
+    ``<metric>_std``, ``n``."""
+    return records.mean_std(rows, GROUP_KEYS, skip=("seed",))
 
 
 def fmt(mean: float, std: float, n: int = 2) -> str:

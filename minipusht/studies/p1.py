@@ -33,7 +33,7 @@ from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.evaluation import evaluate
 from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
-from minipusht.report import paired_differences, write_csv
+from minipusht.report import mean_std, paired_differences, write_csv
 from minipusht.studies import common
 from toyexp import sweep
 
@@ -192,25 +192,17 @@ def _report(row: dict) -> None:
 
 
 def summarise(rows: list[dict]) -> list[dict]:
-    """Mean and sample standard deviation (ddof=1) over seeds, per objective."""
+    """Mean and sample standard deviation over seeds per objective (``report.mean_std``), the
+    mean training seconds and the paper's score range."""
     out = []
-    for objective in dict.fromkeys(r["objective"] for r in rows):
-        mine = [r for r in rows if r["objective"] == objective]
-        success = np.array([r["success"] for r in mine])
-        score = np.array([r["score"] for r in mine])
-        ddof = 1 if len(mine) > 1 else 0
-        out.append(
-            {
-                "objective": objective,
-                "seeds": len(mine),
-                "success_mean": round(float(success.mean()), 4),
-                "success_std": round(float(success.std(ddof=ddof)), 4),
-                "score_mean": round(float(score.mean()), 4),
-                "score_std": round(float(score.std(ddof=ddof)), 4),
-                "train_seconds_mean": round(float(np.mean([r["train_seconds"] for r in mine])), 1),
-                "paper_score_best_avg": PAPER.get(objective, ""),
-            }
-        )
+    for s in mean_std(rows, ("objective",), ("success", "score", "train_seconds")):
+        out.append({
+            "objective": s["objective"],
+            "seeds": s["n"],
+            **{k: s[k] for k in ("success_mean", "success_std", "score_mean", "score_std")},
+            "train_seconds_mean": round(s["train_seconds_mean"], 1),
+            "paper_score_best_avg": PAPER.get(s["objective"], ""),
+        })  # fmt: skip
     return out
 
 
