@@ -218,6 +218,9 @@ def _zoo(args: argparse.Namespace) -> None:
     _threads(args)
     zoo.prepare(entries, args.jobs, progress=not args.quiet)
     print(f"all {len(entries)} policies of {', '.join(names)} are trained")
+    if args.ship:
+        zoo.ship(entries)
+        print(f"shipped in {zoo.SHIPPED_DIR} (float16)")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -346,6 +349,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--jobs", type=int, default=2, help="policies trained at once (processes)")
     p.add_argument("--list", action="store_true", help="only list them, cached or missing")
+    p.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy their checkpoints into minipusht/checkpoints/ (at most 40 MB in all)",
+    )
     _add_run_options(p)
     p.set_defaults(func=_zoo)
 

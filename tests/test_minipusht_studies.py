@@ -331,3 +331,22 @@ def test_parallel_evaluation_gives_the_serial_rows_in_entry_order():
     parallel = common.evaluate_entries(entries, 2, 2, False, common.method_key, variants.evals)
     assert [r["method"] for r in serial] == ["straight_flow"] * 3 + ["regression"]
     assert parallel == serial
+
+
+def test_zoo_ship_copies_checkpoints_within_the_size_limit(tmp_path, monkeypatch):
+    cache, shipped = tmp_path / "cache", tmp_path / "shipped"
+    cache.mkdir()
+    (cache / "a.pt").write_bytes(b"x" * 1000)
+    monkeypatch.setattr(zoo, "SHIPPED_DIR", shipped)
+    monkeypatch.setattr(zoo, "find_checkpoint", lambda config, sha, seed: cache / "a.pt")
+    entries = [zoo.entry("regression", 0)]
+    monkeypatch.setattr(zoo, "SHIP_LIMIT_MB", 0.0005)  # 500 bytes: too small for one file
+    with pytest.raises(ValueError, match="limit"):
+        zoo.ship(entries)
+    assert not shipped.exists()
+    monkeypatch.setattr(zoo, "SHIP_LIMIT_MB", 40)
+    assert zoo.ship(entries) == [shipped / "a.pt"]
+    assert (shipped / "a.pt").read_bytes() == b"x" * 1000
+    monkeypatch.setattr(zoo, "find_checkpoint", lambda config, sha, seed: None)
+    with pytest.raises(ValueError, match="not trained"):
+        zoo.ship(entries)

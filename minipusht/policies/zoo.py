@@ -13,10 +13,12 @@ the building blocks here.
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from minipusht.policies.chunk import TrainConfig
-from minipusht.policies.training import DEFAULT_DATA, find_checkpoint, train
+from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, find_checkpoint, train
 from toyexp import sweep
 
 CORE = ("regression", "flow", "mip")
@@ -37,6 +39,7 @@ VARIANTS = (
     ("mip_dagger_obs", None),
 )
 P1_OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
+SHIP_LIMIT_MB = 40  # all shipped checkpoints together
 HORIZONS = (1, 8, 16, 32)
 
 
@@ -92,3 +95,28 @@ def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
     tasks = [(e, progress and jobs == 1) for e in missing]
     for label, seconds in sweep.run(_train_one, tasks, jobs, ordered=False):
         print(f"  trained {label} in {seconds:.0f} s", flush=True)
+
+
+def ship(entries: list[Entry]) -> list[Path]:
+    """Copy the cached checkpoints of ``entries`` (float16 already) into ``minipusht/checkpoints/``
+    so that ``load_policy`` and the studies find them in a fresh clone without training. Refuses
+    (``ValueError``, nothing copied) when the shipped folder would pass ``SHIP_LIMIT_MB``."""
+    from minipusht import data
+
+    paths = []
+    for e in dict.fromkeys(entries):
+        path = find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed)
+        if path is None:
+            raise ValueError(f"{e.label} is not trained; run python -m minipusht zoo first")
+        paths.append(path)
+    new = [p for p in paths if p.parent != SHIPPED_DIR]
+    shipped = sum(p.stat().st_size for p in SHIPPED_DIR.glob("*.pt"))
+    total = (shipped + sum(p.stat().st_size for p in new)) / 1e6
+    if total > SHIP_LIMIT_MB:
+        raise ValueError(
+            f"shipping would make {total:.1f} MB of checkpoints (limit {SHIP_LIMIT_MB})"
+        )
+    SHIPPED_DIR.mkdir(parents=True, exist_ok=True)
+    for path in new:
+        shutil.copy(path, SHIPPED_DIR / path.name)
+    return [SHIPPED_DIR / p.name for p in paths]
