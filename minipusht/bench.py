@@ -139,8 +139,7 @@ def training_roofline(steps: int = 200) -> list[dict]:
     """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP: the 128 x 3 MLP of
     the default before the recipe search, the search's best MLP (256 x 4) and the default
     temporal U-Net (16 channels, 2 levels), in float32 and bfloat16 mixed precision (random data
-    of the Push-T shapes; one thread). The U-Net's small convolutions run far below the matmul
-    peak: its GFLOP/s say how much of the machine it leaves unused."""
+    of the Push-T shapes; one thread)."""
     from dataclasses import replace
 
     import torch

@@ -62,20 +62,22 @@ CLAIMS = [
     Claim(
         "E3", "policy Lipschitz (zeroth order, action perturbation), Push-T state: regression "
         "0.90, flow 0.45",
-        "100 critical states x 64 perturbations, 3 seeds, recipe policies. As printed: "
-        "regression 9.94 ± 0.38, flow 8.96 ± 0.25; by finite difference in the observation: "
-        "regression 1.44, MIP 1.50, flow 2.57.",
+        "100 critical states x 64 perturbations, 3 seeds, P1 policies. As printed (eps 0.1): "
+        "regression 11.6, flow 12.2, MIP 11.5; by finite difference in the observation: "
+        "regression 0.83, MIP 0.87, flow 1.20.",
         ("python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results",),
-        "**not reproduced**: by the finite difference flow is the steepest policy",
+        "**not reproduced**: flow is the steepest policy by the finite difference, level by the "
+        "printed estimate",
         ("minipusht/results/lipschitz.csv",),
         f"{PUSHT}#e3-policy-lipschitz-constants-lipschitz",
     ),
     Claim(
         "M1", "flow with z = 0 / z ~ N / mean z, Push-T: 0.97 / 0.97 / 0.95",
-        "Recipe flow, 3 seeds x 100 episodes, score 0.430 / 0.785 / 0.664.",
+        "P1 flow, 3 seeds x 100 episodes, score 0.957 / 0.963 / 0.897; paired against z ~ N: "
+        "z = 0 -0.007 [-0.077, +0.064], mean z -0.066 [-0.203, +0.070].",
         ("python -m minipusht mean_action --seeds 0 1 2 --out minipusht/results",),
-        "**not reproduced**: the deterministic read-outs lose",
-        ("minipusht/results/mean_action.csv",),
+        "**reproduced**: the deterministic read-outs are level with sampling",
+        ("minipusht/results/mean_action.csv", "minipusht/results/mean_action_paired.csv"),
         f"{PUSHT}#m1-flows-sampling-noise-mean_action", "tutorial/06_minipusht.ipynb",
     ),
     Claim(
@@ -107,9 +109,10 @@ CLAIMS = [
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
     Claim(
-        "C2", "only MIP and flow improve with NFE",
-        "Recipe policies, 3 seeds: MIP success 0.81 -> 0.94 (NFE 1 -> 2); flow score 0.52 / "
-        "0.59 / 0.79 / 0.89 (NFE 1 / 3 / 9 / 20); straight flow flat.",
+        "C2", "only MIP and flow improve with NFE (Tool-Hang)",
+        "P1 policies, 3 seeds, score: MIP 0.904 -> 0.972 (NFE 1 -> 2, every seed); flow 0.72 / "
+        "0.87 / 0.96 / 0.96 (NFE 1 / 3 / 9 / 20); SF flat (0.89); RR's second pass hurts (0.880 "
+        "-> 0.830, every seed).",
         ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",), "**reproduced**",
         ("minipusht/results/nfe.csv",), f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
     ),
@@ -131,17 +134,20 @@ CLAIMS = [
     ),
     Claim(
         "A1", "off-manifold norm: flow 0.032 < MIP 0.043 < regression 0.058",
-        "100 demo states x 8 perturbations, k = 4 nearest training chunks, 3 seeds: MIP 0.217 ≈ "
-        "regression 0.223 < RR 0.232 < SF 0.235 < flow 0.393.",
+        "100 demo states x 8 perturbations, k = 4 nearest training chunks, 3 seeds, P1 "
+        "policies: MIP 0.283 ≈ regression 0.286 < RR 0.296 < SF 0.302 < flow 0.451 (k = 2 and 8 "
+        "agree).",
         ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: MIP below SF and RR; flow furthest, not closest",
+        "**partly**: MIP below SF and RR; flow furthest, not closest, yet ahead of regression "
+        "in closed loop",
         ("minipusht/results/off_manifold.csv",),
         f"{PUSHT}#a1-a2-off-manifold-norm-and-validation-error-off_manifold",
     ),
     Claim(
         "A2", "validation loss does not predict success",
-        "Straight flow has the lowest validation MSE and the lowest score of the one- and "
-        "two-pass policies; flow's MSE is flat in NFE while its score climbs 0.52 -> 0.89.",
+        "Flow has twice everyone's validation MSE and the second-best score; RR has MIP's MSE and "
+        "the worst score (0.830 vs 0.972); flow's MSE is lowest at 3 steps while its score rises "
+        "to 9.",
         ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht nfe --seeds 0 1 2 --out minipusht/results"),
         "**reproduced**", ("minipusht/results/off_manifold.csv", "minipusht/results/nfe.csv"),
@@ -184,17 +190,22 @@ CLAIMS = [
         ("theory/results/README.md",), "theory/results/README.md",
     ),
     Claim(
-        "P1", "Push-T state: regression ≈ flow ≈ MIP (appendix table, score, best checkpoint: "
-        "0.92-0.95 / 0.91-0.98 / 0.94-0.97)",
-        "MLP recipe, 3 seeds x 100 episodes, score: MIP 0.982, regression 0.946, flow 0.785.",
+        "P1", "Push-T state: regression ≈ flow ≈ MIP (appendix table, score, best checkpoint / "
+        "average of the last 5: 0.92-0.95 / 0.83-0.89, 0.91-0.98 / 0.89-0.95, 0.94-0.97 / "
+        "0.92-0.95)",
+        "U-Net recipe, 10k steps (4-8 min per policy on one core), 3 seeds x 100 episodes, "
+        "score: MIP 0.972, flow 0.963, regression 0.899, SF 0.890, RR 0.830. Paired against "
+        "regression: flow +0.064 [+0.010, +0.118], MIP +0.072 [+0.023, +0.122].",
         ("python -m minipusht p1 --jobs 2 --ship --out minipusht/results",),
-        "**partly**", ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv"),
+        "**partly**: all three at the paper's scores (above its last-5 averages), but flow and "
+        "MIP better than regression at this budget, where the paper has them level",
+        ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv"),
         f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
     ),
     Claim(
         "P2", "more flow steps go around the T",
-        "Planned waypoints inside the T, recipe flow, 3 seeds: 0.236 / 0.249 / 0.240 / 0.232 at "
-        "NFE 1 / 3 / 9 / 20; the expert's own chunks 0.260.",
+        "Planned waypoints inside the T on held-out expert states, P1 flow, 3 seeds: 0.211 / "
+        "0.248 / 0.233 / 0.224 at NFE 1 / 3 / 9 / 20; the expert's own chunks 0.260.",
         ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",),
         "**not reproduced**: no trend with the number of steps",
         ("minipusht/results/nfe_runs.csv", "minipusht/results/nfe_chunks.png"),

@@ -4,7 +4,8 @@ z = 0, with z ~ N(0, I) and with the mean over 64 z performs about the same.
     python -m minipusht mean_action
     python -m minipusht mean_action --seeds 0 1 2 --out minipusht/results   # the committed results
 
-The P1 flow policy (9 Euler steps) per noise mode, on the P1 evaluation states.
+The P1 flow policy (9 Euler steps) per noise mode, on the P1 evaluation states; each
+deterministic read-out minus z ~ N(0, I), paired by seed, in ``mean_action_paired.csv``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from minipusht.studies import common
 CLAIMS = ("M1",)
 SUMMARY = "flow at z = 0, z ~ N, mean over 64 z"
 NOISE_MODES = ("zero", "gaussian", "mean")
-PAPER = {"zero": 0.97, "gaussian": 0.97, "mean": 0.95}  # Push-T, Table B
+# Push-T, Table B. The paper calls these success rates; on Push-T its evaluation code reports the
+# mean max reward, our score, so they are drawn and tabled beside our score.
+PAPER = {"zero": 0.97, "gaussian": 0.97, "mean": 0.95}
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -44,15 +47,19 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             print(rows[-1], flush=True)
     summary = report.mean_std(rows, ("noise",), ("success", "score"))
     for s in summary:
-        s["paper_success"] = PAPER[s["noise"]]
+        s["paper_score"] = PAPER[s["noise"]]
     report.write_csv(out_dir / "mean_action_runs.csv", rows)
     report.write_csv(out_dir / "mean_action.csv", summary)
+    paired = [d for value in ("score", "success")
+              for d in report.paired_differences(rows, "gaussian", value, by="noise")]  # fmt: skip
+    report.write_csv(out_dir / "mean_action_paired.csv", paired)
     fig, axes = report.figure(1, 2, figsize=(8, 3.2), sharey=True)
     for ax, value in zip(axes, ("success", "score"), strict=True):
         report.bars(ax, list(NOISE_MODES), summary, value, rows, "noise")
         ax.set_title(f"flow, 9 Euler steps: {value}", fontsize=9)
-    axes[0].plot(range(3), [PAPER[n] for n in NOISE_MODES], "r_", ms=18, mew=2, label="paper")
-    axes[0].legend(fontsize=7)
+    paper = [PAPER[n] for n in NOISE_MODES]
+    axes[1].plot(range(3), paper, "o", mfc="white", mec="tab:red", ms=7, label="paper (Push-T)")
+    axes[1].legend(fontsize=7, loc="lower right")
     axes[0].set_ylim(0, 1.05)
     report.save(fig, out_dir / "mean_action.png")
     return rows

@@ -50,11 +50,12 @@ NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
 # Appendix state-based Push-T table of the paper: (best range, average range) of its Push-T
 # metric, the mean max reward: our score.
-PAPER = {
-    "flow": "0.91-0.98 / 0.89-0.95",
-    "regression": "0.92-0.95 / 0.83-0.89",
-    "mip": "0.94-0.97 / 0.92-0.95",
+PAPER_RANGES = {
+    "flow": ((0.91, 0.98), (0.89, 0.95)),
+    "regression": ((0.92, 0.95), (0.83, 0.89)),
+    "mip": ((0.94, 0.97), (0.92, 0.95)),
 }
+PAPER = {k: " / ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in v) for k, v in PAPER_RANGES.items()}
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -221,10 +222,20 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
     ):
         means = [r[f"{key}_mean"] for r in summary]
         stds = [r[f"{key}_std"] for r in summary]
-        ax.bar(x, means, yerr=stds, capsize=4, color="#8fb3d9", edgecolor="#33577a")
+        ax.bar(x, means, 0.55, yerr=stds, capsize=4, color="#8fb3d9", edgecolor="#33577a")
         for i, name in enumerate(names):
             values = [r[key] for r in rows if r["objective"] == name]
             ax.plot(np.full(len(values), i), values, "k.", ms=5)
+        if key == "score":  # the paper's ranges, same task and metric: best, last-5 average
+            for i, name in enumerate(names):
+                for k, (lo, hi) in enumerate(PAPER_RANGES.get(name, ())):
+                    xi, colour = i + 0.34 + 0.1 * k, ("tab:red", "darkred")[k]
+                    ax.plot([xi, xi], [lo, hi], color=colour, lw=1.5)
+                    ax.plot([xi, xi], [lo, hi], "o", mfc="white", mec=colour, ms=4)
+            for k, label in enumerate(("best checkpoint", "average of the last 5")):
+                ax.plot([], [], "o-", mfc="white", color=("tab:red", "darkred")[k],
+                        label=f"paper, Push-T state: {label}")  # fmt: skip
+            ax.legend(fontsize=7, loc="lower left")
         ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=8)
         ax.set_ylim(0, 1.05)
         ax.set_title(f"Push-T, {title}\nmean ± std over seeds, dots = seeds", fontsize=9)

@@ -72,8 +72,8 @@ def write_summary(rows: list[dict], out_dir: Path) -> None:
 
 def plot_time(rows: list[dict], path: Path) -> None:
     """The ``CONTENDERS``' learning curves against training seconds, beside the 10-minute
-    budget and the 0.9 target: counted FLOP flatter the U-Net, whose small convolutions run
-    far below the matmul peak, so time is the axis that decides."""
+    budget and the 0.9 target: counted FLOP flatter the U-Net, which bfloat16 does not speed up
+    as it does the MLP, so time is the axis that decides."""
     fig, ax = report.figure(figsize=(6.4, 4.2))
     styles = ("--", "-")
     for style, (knob, setting) in zip(styles, CONTENDERS, strict=True):
