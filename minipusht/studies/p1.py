@@ -67,6 +67,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--data", default=DEFAULT_DATA)
     parser.add_argument("--steps", type=int, default=None, help="override TrainConfig.steps")
     parser.add_argument(
+        "--objectives",
+        nargs="+",
+        choices=OBJECTIVES,
+        default=list(OBJECTIVES),
+        help="a subset of the five (regression first: the paired baseline)",
+    )
+    parser.add_argument(
         "--ship",
         action="store_true",
         help="copy every checkpoint (float16) to minipusht/checkpoints/",
@@ -79,6 +86,7 @@ def cli(args) -> None:
         episodes=args.episodes,
         dataset=args.data,
         steps=args.steps,
+        objectives=tuple(args.objectives),
         ship=args.ship,
         jobs=args.jobs,
         progress=not args.quiet,
@@ -118,6 +126,7 @@ def run(
     ship: bool = False,
     jobs: int = 1,
     progress: bool = True,
+    objectives: tuple[str, ...] = OBJECTIVES,
 ) -> list[dict]:
     """Train/evaluate every (objective, seed); write the CSVs and figures; return the rows.
 
@@ -129,7 +138,7 @@ def run(
     start = time.perf_counter()
     tasks = [
         (objective, seed, episodes, dataset, steps, progress and jobs == 1)
-        for objective in OBJECTIVES
+        for objective in objectives
         for seed in seeds
     ]
     rows = []
@@ -144,7 +153,7 @@ def run(
         row["checkpoint"] = path.name
     # Rollouts for the figures: the seed-0 policy of each objective from the first initial state.
     films = {}
-    for objective in OBJECTIVES:
+    for objective in objectives:
         policy, _ = train(_config(objective, steps), dataset, seeds[0], progress=False)
         result = evaluate(
             policy,

@@ -8,7 +8,8 @@ The second pass of the two-pass objectives fed a first pass perturbed by
 (1 - t*) z has std 0.1): the error of the second pass on validation demonstrations beside the
 error of its perturbed input, and closed-loop success with the perturbation at every call.
 RR never saw anything but t* a during training; MIP saw t* a + 0.1 z; TSD feeds its own noise
-at inference as well.
+at inference as well. ``stabilise_paired.csv``: MIP and TSD minus RR at each delta (score and
+second-pass MSE), paired by seed.
 """
 
 from __future__ import annotations
@@ -114,6 +115,15 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     )
     report.write_csv(out_dir / "stabilise_runs.csv", rows)
     report.write_csv(out_dir / "stabilise.csv", summary)
+    paired = [  # MIP and TSD minus RR at each delta, paired by seed
+        {"delta": delta} | d
+        for delta in DELTAS
+        for value in ("score", "second_pass_mse")
+        for d in report.paired_differences(
+            [r for r in rows if r["delta"] == delta], "residual_regression", value, by="method"
+        )
+    ]
+    report.write_csv(out_dir / "stabilise_paired.csv", paired)
     fig, axes = report.figure(1, 3, figsize=(12, 3.4))
     for method in TWO_PASS:
         mine = [s for s in summary if s["method"] == method]
