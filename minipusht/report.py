@@ -45,13 +45,13 @@ def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> 
 
 def paired_differences(
     rows: list[dict], baseline: str, value: str = "score", by: str = "objective",
-    pair: str = "seed", level: float = 0.95,
+    pair: str = "seed", level: float = 0.95, lower_is_better: bool = False,
 ) -> list[dict]:  # fmt: skip
     """Each group of ``by`` minus ``baseline``, paired on ``pair`` (the same seed, evaluated on
     the same initial states): per group, ``value``, the number of pairs, the mean difference
     ``diff`` and its two-sided ``level`` Student-t interval over the pairs, and a verdict:
     "better" or "worse" only when the interval excludes 0, else "level" (with one pair: no
-    interval)."""
+    interval). ``lower_is_better`` for errors: a negative difference is then "better"."""
     from scipy import stats
 
     base = {r[pair]: float(r[value]) for r in rows if r[by] == baseline}
@@ -66,7 +66,8 @@ def paired_differences(
         if len(d) > 1:
             half = stats.t.ppf((1 + level) / 2, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
             low, high = d.mean() - half, d.mean() + half
-            verdict = "better" if low > 0 else "worse" if high < 0 else "level"
+            up, down = ("worse", "better") if lower_is_better else ("better", "worse")
+            verdict = up if low > 0 else down if high < 0 else "level"
         else:
             low = high = float("nan")
             verdict = "one pair: no interval"

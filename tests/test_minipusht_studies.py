@@ -206,6 +206,9 @@ def test_paired_differences_use_the_t_interval_over_seeds():
     assert mip["high"] == pytest.approx(0.2 + 0.2484, abs=1e-4)
     assert mip["verdict"] == "level"
     assert flow["verdict"] == "worse" and flow["high"] < 0  # -0.4, -0.4, -0.25
+    # For an error, lower is better: the same differences read the other way round.
+    _, flow_error = report.paired_differences(rows, "regression", lower_is_better=True)
+    assert flow_error["verdict"] == "better" and flow_error["diff"] == flow["diff"]
 
 
 def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():

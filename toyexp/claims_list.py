@@ -165,10 +165,12 @@ CLAIMS = [
     ),
     Claim(
         "A4", "noise stabilises iteration: RR brittle, MIP corrects",
-        "First pass perturbed by delta xi, 3 seeds: second-pass MSE at delta 1.0 RR 0.51, MIP "
-        "0.12, TSD 0.17; closed-loop success at delta 0 / 0.1: RR 0.09 / 0.02, MIP 0.21 / 0.21.",
-        ("python -m minipusht stabilise --seeds 0 1 2",), f"**reproduced** ({STALE})",
-        ("minipusht/results/stabilise.csv",),
+        "First pass perturbed by delta xi, P1's RR and MIP and a recipe TSD, 3 seeds: at "
+        "delta 0.1 RR's second pass halves the error it is handed, MIP's removes 90% of it; "
+        "closed-loop score 0.74 vs 0.98 (paired +0.246 [+0.221, +0.271]).",
+        ("python -m minipusht stabilise --seeds 0 1 2 --out minipusht/results",),
+        "**reproduced**: MIP and TSD better than RR at every delta",
+        ("minipusht/results/stabilise.csv", "minipusht/results/stabilise_paired.csv"),
         f"{PUSHT}#a4-noise-makes-the-second-pass-robust-stabilise",
         "tutorial/07_closed_loop_analyses.ipynb",
     ),

@@ -120,8 +120,12 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         for delta in DELTAS
         for value in ("score", "second_pass_mse")
         for d in report.paired_differences(
-            [r for r in rows if r["delta"] == delta], "residual_regression", value, by="method"
-        )
+            [r for r in rows if r["delta"] == delta],
+            "residual_regression",
+            value,
+            by="method",
+            lower_is_better=value.endswith("mse"),
+        )  # fmt: skip
     ]
     report.write_csv(out_dir / "stabilise_paired.csv", paired)
     fig, axes = report.figure(1, 3, figsize=(12, 3.4))
