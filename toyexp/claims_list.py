@@ -196,12 +196,16 @@ CLAIMS = [
         "average of the last 5: 0.92-0.95 / 0.83-0.89, 0.91-0.98 / 0.89-0.95, 0.94-0.97 / "
         "0.92-0.95)",
         "U-Net recipe, 10k steps (4-8 min per policy on one core), 3 seeds x 100 episodes, "
-        "score: MIP 0.972, flow 0.963, regression 0.899, SF 0.890, RR 0.830. Paired against "
-        "regression: flow +0.064 [+0.010, +0.118], MIP +0.072 [+0.023, +0.122].",
-        ("python -m minipusht p1 --jobs 2 --ship --out minipusht/results",),
-        "**partly**: all three at the paper's scores (above its last-5 averages), but flow and "
-        "MIP better than regression at this budget, where the paper has them level",
-        ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv"),
+        "score: MIP 0.972, flow 0.963, regression 0.899, SF 0.890, RR 0.830; flow and MIP "
+        "better than regression, paired. At 20k steps: regression 0.954, flow 0.984, flow "
+        "+0.031 [+0.022, +0.039].",
+        ("python -m minipusht p1 --jobs 2 --ship --out minipusht/results",
+         "python -m minipusht p1 --steps 20000 --objectives regression flow --jobs 2 --ship "
+         "--out minipusht/results/p1_20k"),
+        "**partly**: all three at the paper's scores; flow and MIP above regression, where the "
+        "paper has them level (the gap halves with 2x training, and stays)",
+        ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv",
+         "minipusht/results/p1_20k/p1_paired.csv"),
         f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
     ),
     Claim(
