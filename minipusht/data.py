@@ -72,6 +72,23 @@ class Dataset:
             start = int(end)
 
 
+def subset(ds: Dataset, episodes) -> Dataset:
+    """The demonstrations ``episodes`` (indices into ``ds``'s episodes, in the order given) as a
+    dataset of their own; its ``sha256`` is derived from ``ds``'s and the indices."""
+    episodes = [int(e) for e in episodes]
+    ends = np.asarray(ds.episode_ends, dtype=np.int64)
+    starts = np.concatenate([[0], ends[:-1]])
+    rows = np.concatenate([np.arange(starts[e], ends[e]) for e in episodes])
+    lengths = ends[episodes] - starts[episodes]
+    digest = hashlib.sha256(f"{ds.sha256}:{episodes}".encode()).hexdigest()
+    return Dataset(
+        states=ds.states[rows], actions=ds.actions[rows], intended=ds.intended[rows],
+        coverage=ds.coverage[rows], episode_ends=np.cumsum(lengths),
+        reset_seeds=np.asarray(ds.reset_seeds)[episodes], meta=ds.meta | {"subset_of": ds.sha256},
+        sha256=digest,
+    )  # fmt: skip
+
+
 def _arrays(ds: Dataset) -> dict[str, np.ndarray]:
     return {
         "states": np.ascontiguousarray(ds.states, dtype=np.float64),

@@ -272,8 +272,26 @@ def test_knn_study_writes_its_results(tmp_path, monkeypatch):
 
     monkeypatch.setattr(knn.zoo, "HORIZONS", (8,))
     rows = knn.run(episodes=3, out_dir=tmp_path, progress=False)
-    assert rows[0]["horizon"] == 8 and 0 <= rows[0]["success"] <= 1
+    assert [r["method"] for r in rows] == [
+        "knn (k=5), all demos",
+        "knn (k=5), a third of the demos",
+    ]
+    assert rows[0]["horizon"] == 8 and all(0 <= r["success"] <= 1 for r in rows)
     assert (tmp_path / "knn.png").exists()
+
+
+def test_subsets_are_the_episodes_asked_for_and_thirds_are_disjoint():
+    ds = data.load(SMALL)
+    sub = data.subset(ds, [3, 0])
+    episodes, picked = list(ds.episodes()), list(sub.episodes())
+    assert sub.n_episodes == 2 and sub.sha256 not in ("", ds.sha256)
+    for (states, actions), e in zip(picked, (3, 0), strict=True):
+        np.testing.assert_array_equal(states, episodes[e][0])
+        np.testing.assert_array_equal(actions, episodes[e][1])
+    thirds = [set(data.subset(ds, range(s, ds.n_episodes, 3)).reset_seeds) for s in range(3)]
+    assert sum(map(len, thirds)) == ds.n_episodes and not (
+        thirds[0] & thirds[1] | thirds[1] & thirds[2]
+    )
 
 
 @pytest.mark.parametrize("name", studies.NAMES)

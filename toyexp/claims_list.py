@@ -220,9 +220,11 @@ CLAIMS = [
     Claim(
         "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
         "8 / 16 / 32)",
-        "VINN-style lookup on the 1000 demos, success 0.32 / 0.39 / 0.46 / 0.39: at least level "
-        "with the best learned policy of each chunk length then.",
-        ("python -m minipusht knn",), f"**not reproduced** ({STALE})",
+        "VINN-style lookup in the 1000 demos, score 0.40 / 0.48 / 0.55 / 0.47 at chunk 1 / 8 / "
+        "16 / 32; in disjoint thirds of them 0.24-0.35. P1's policies at chunk 16: 0.90-0.97.",
+        ("python -m minipusht knn --seeds 0 1 2 --out minipusht/results",),
+        "**reproduced** at chunk 16 (other lengths wait for P4); far from the paper's ~0 on "
+        "this easier task",
         ("minipusht/results/knn.csv",), f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
     ),
     Claim(

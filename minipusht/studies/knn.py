@@ -1,14 +1,17 @@
 """Claim P3: a nearest-neighbour (VINN-style) policy is far worse on precise tasks.
 
-    python -m minipusht knn                          # ~2 min, no training
-    python -m minipusht knn --out minipusht/results  # the committed results
+    python -m minipusht knn                              # all 1000 demos and one third, ~4 min
+    python -m minipusht knn --seeds 0 1 2 --out minipusht/results   # the committed results
 
-``NearestNeighbourPolicy`` (k = 5) on the shipped 1000 demonstrations at every chunk length of
-``zoo.HORIZONS``, executing half of each chunk, on the P1 evaluation states (``common``).
+``NearestNeighbourPolicy`` (k = 5) at every chunk length of ``zoo.HORIZONS``, executing half of
+each chunk, on the P1 evaluation states (``common``). The lookup has no training seed, so its
+spread is measured over demonstrations instead: seed ``s`` looks up in the disjoint third
+``s::3`` of the shipped 1000 demonstrations, beside one lookup in all of them.
 """
 
 from __future__ import annotations
 
+from minipusht import data
 from minipusht.policies import probe, zoo
 from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
 from minipusht.policies.training import DEFAULT_DATA
@@ -17,6 +20,7 @@ from minipusht.studies import common
 CLAIMS = ("P3",)
 SUMMARY = "VINN-style nearest-neighbour policy"
 PAPER = {1: 0.00, 8: 0.04, 16: 0.12, 32: 0.02}  # Tool-Hang success by chunk length
+SUBSETS = 3  # seed s uses demonstrations s, s + 3, s + 6, ...
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -24,16 +28,24 @@ def needs(seed: int) -> list[zoo.Entry]:
 
 
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
-    """No training: the policy is the shipped demonstrations; ``seeds`` is unused."""
+    """No training: the policy is the shipped demonstrations (all of them, and the disjoint
+    third ``seed::SUBSETS`` for each of ``seeds``)."""
     out_dir = common.out_dir("knn", out_dir)
+    full = data.load(DEFAULT_DATA)
+    thirds = {s: data.subset(full, range(s % SUBSETS, full.n_episodes, SUBSETS)) for s in seeds}
+    lookups = [("all demos", "", full)] + [
+        ("a third of the demos", s, ds) for s, ds in thirds.items()
+    ]
     rows = []
     for horizon in zoo.HORIZONS:
-        policy = NearestNeighbourPolicy(probe.Demos.of(DEFAULT_DATA, horizon=horizon))
-        rows.append(
-            {"method": "knn (k=5)", "horizon": horizon, "seed": ""}
-            | common.closed_loop(policy, episodes)
-        )
-        print(rows[-1], flush=True)
+        for label, seed, ds in lookups:
+            policy = NearestNeighbourPolicy(probe.Demos.of(ds, horizon=horizon))
+            rows.append(
+                {"method": f"knn (k=5), {label}", "horizon": horizon, "seed": seed}
+                | common.closed_loop(policy, episodes)
+            )
+            print(rows[-1], flush=True)
     summary = common.write_tables("knn", rows, out_dir, ("method", "horizon"))
-    common.horizon_lines(summary, out_dir / "knn.png", "nearest-neighbour policy", ["knn (k=5)"])
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    common.horizon_lines(summary, out_dir / "knn.png", "nearest-neighbour policy", methods)
     return rows
