@@ -103,9 +103,11 @@ def ship(entries: list[Entry]) -> list[Path]:
     (``ValueError``, nothing copied) when the shipped folder would pass ``SHIP_LIMIT_MB``."""
     from minipusht import data
 
+    entries = list(dict.fromkeys(entries))
+    sha = {name: data.load(name).sha256 for name in {e.dataset for e in entries}}  # once each
     paths = []
-    for e in dict.fromkeys(entries):
-        path = find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed)
+    for e in entries:
+        path = find_checkpoint(e.config, sha[e.dataset], e.seed)
         if path is None:
             raise ValueError(f"{e.label} is not trained; run python -m minipusht zoo first")
         paths.append(path)

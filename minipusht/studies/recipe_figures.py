@@ -70,6 +70,13 @@ def write_summary(rows: list[dict], out_dir: Path) -> None:
         plot_time(rows, out_dir / "recipe_time.png")
 
 
+def _curve(rows: list[dict], knob: str, setting: str, objective: str) -> list[dict]:
+    """The seed-0 learning-curve points of one run, in step order."""
+    pts = [r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
+           (knob, setting, objective) and str(r["seed"]) == "0"]  # fmt: skip
+    return sorted(pts, key=lambda r: int(r["step"]))
+
+
 def plot_time(rows: list[dict], path: Path) -> None:
     """The ``CONTENDERS``' learning curves against training seconds, beside the 10-minute
     budget and the 0.9 target: counted FLOP flatter the U-Net, which bfloat16 does not speed up
@@ -78,11 +85,7 @@ def plot_time(rows: list[dict], path: Path) -> None:
     styles = ("--", "-")
     for style, (knob, setting) in zip(styles, CONTENDERS, strict=True):
         for objective, colour in COLOURS.items():
-            pts = sorted(
-                (r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
-                 (knob, setting, objective) and str(r["seed"]) == "0"),
-                key=lambda r: int(r["step"]),
-            )  # fmt: skip
+            pts = _curve(rows, knob, setting, objective)
             if pts:
                 x = [float(r["train_seconds"]) / 60 for r in pts]
                 y = [float(r["score"]) for r in pts]
@@ -112,10 +115,8 @@ def plot(rows: list[dict], path: Path) -> None:
     styles = ("-", "--", "-.", ":")
 
     def curve(ax, knob, setting, objective, **kw):
-        pts = [r for r in rows if (r["knob"], r["setting"], r["objective"]) ==
-               (knob, setting, objective) and str(r["seed"]) == "0"]  # fmt: skip
+        pts = _curve(rows, knob, setting, objective)
         if pts:
-            pts.sort(key=lambda r: int(r["step"]))
             x = [float(r["tflop"]) for r in pts]
             y = [float(r["score"]) for r in pts]
             ax.plot(x, y, color=colours.get(objective, "k"), marker="o", ms=3, **kw)
