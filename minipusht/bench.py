@@ -13,7 +13,9 @@
   matmul peaks (best of a few 1024 x 1024 products) and, for the default network and the recipe
   search's 256 x 4 one (the latter in float32 and in bfloat16 mixed precision), optimiser
   steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``training.flop_per_step``),
-  the achieved GFLOP/s and its fraction of the peak of its precision, all in one run.
+  the achieved GFLOP/s and its fraction of the peak of its precision, all in one run;
+- the training cost of MIP against the shortcut policies of claim S1 (CTM and LMD end to end,
+  their teacher flow included), in one run.
 """
 
 from __future__ import annotations
@@ -178,6 +180,43 @@ def training_roofline(steps: int = 200) -> list[dict]:
     return out
 
 
+def shortcut_costs(steps: int = 200) -> list[dict]:
+    """Training cost of MIP and the few-step shortcut policies (claim S1) at the default config,
+    measured back to back in one run: seconds per ``TrainConfig().steps`` steps (random data of
+    the Push-T shapes, one thread) and end to end, where CTM and LMD add their teacher flow's
+    training, as a multiple of MIP's."""
+    from dataclasses import replace
+
+    import torch
+
+    from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy, TrainConfig
+    from toyexp import objectives
+    from toyexp.train import fit
+
+    per_run, full = {}, TrainConfig().steps
+    for objective in ("mip", "flow", "ctm", "lmd", "meanflow"):
+        config = TrainConfig(objective=objective)
+        gen = torch.Generator().manual_seed(0)
+        obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+        act = torch.randn(20_000, config.horizon, 2, generator=gen)
+        torch.manual_seed(0)
+        net = ChunkPolicy.build_net(config)
+        kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+        teacher = getattr(objectives.get(objective), "TEACHER", None)
+        if teacher is not None:  # an untrained flow costs what a trained one does
+            flow = ChunkPolicy.build_net(replace(config, objective=teacher))
+            kw["teacher"] = flow.requires_grad_(False)
+        fit(objective, net, obs, act, steps=10, **kw)  # warm-up
+        seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+        per_run[objective] = (seconds * full / steps, teacher)
+    out = []
+    for objective, (own, teacher) in per_run.items():
+        total = own + (per_run[teacher][0] if teacher else 0.0)
+        out.append({"objective": objective, "own_s": own, "end_to_end_s": total,
+                    "vs_mip": total / per_run["mip"][0]})  # fmt: skip
+    return out
+
+
 def _net_name(config) -> str:
     """``MLP 256x4`` (width x blocks) or ``U-Net 16x2`` (base channels x levels)."""
     return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
@@ -231,6 +270,8 @@ def main() -> None:
     if not args.no_policy:
         import torch
 
+        from minipusht.policies.chunk import TrainConfig
+
         # One thread, as in training: these networks are too small to gain from a second one,
         # and two threads lose badly as soon as anything else shares the cores.
         torch.set_num_threads(1)
@@ -248,6 +289,12 @@ def main() -> None:
                 f"  {row['network']:23s} {row['steps_per_s']:6.1f} steps/s  "
                 f"{row['gflop_per_step']:5.2f} GFLOP/step  {row['gflops']:5.1f} GFLOP/s  "
                 f"({row['gflops'] / peaks[row['precision']]:4.0%} of its peak)"
+            )
+        print(f"training cost per {TrainConfig().steps} steps, one run (claim S1):")
+        for row in shortcut_costs(50 if args.quick else 200):
+            print(
+                f"  {row['objective']:9s} own {row['own_s'] / 60:5.1f} min  end to end "
+                f"{row['end_to_end_s'] / 60:5.1f} min  ({row['vs_mip']:.2f}x MIP)"
             )
         rate = {row["network"]: row["steps_per_s"] for row in rows}
         for objective in ("regression", "mip"):

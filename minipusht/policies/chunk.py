@@ -275,7 +275,11 @@ class ChunkPolicy:
 
     @staticmethod
     def build_net(config: TrainConfig) -> ConditionalMLP | TemporalUNet:
-        obs_dim, act_shape = config.n_obs * FEATURE_DIMS[config.obs], (config.horizon, 2)
+        """The network of ``config``, with the observation columns its objective adds (the
+        shortcut objectives pack a second time into the observation, ``OBS_EXTRA``)."""
+        obs_dim = config.n_obs * FEATURE_DIMS[config.obs]
+        obs_dim += getattr(objectives.get(config.objective), "OBS_EXTRA", 0)
+        act_shape = (config.horizon, 2)
         if config.arch == "unet":
             return TemporalUNet(obs_dim, act_shape, hidden=config.hidden, depth=config.depth)
         if config.arch != "mlp":

@@ -17,7 +17,7 @@ import json
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +134,10 @@ def train(
     float16 like a checkpoint); ``point`` holds ``step`` and ``train_seconds`` (training time to
     that point, measurements excluded). The point with the dict it returns is stored in the
     checkpoint as ``curve``.
+    An objective that distils a trained network (``TEACHER``: CTM and LMD distil a flow) gets
+    the ``train`` of the same config with the teacher's objective, same data and seed (the
+    shipped P1 flow for the default config), frozen; its ``train_seconds`` is end to end, the
+    teacher's training time (also stored as ``teacher_seconds``) plus its own.
     Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
     (and ``curve`` when measured).
     """
@@ -147,6 +151,13 @@ def train(
         else:
             meta["path"] = str(existing)
             return policy, meta
+    teacher_kwargs, teacher_seconds = {}, 0.0
+    teacher_name = getattr(objectives.get(config.objective), "TEACHER", None)
+    if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
+        teacher_config = replace(config, objective=teacher_name, variant=None)
+        teacher, teacher_meta = train(teacher_config, dataset, seed, progress=progress)
+        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False)}
+        teacher_seconds = float(teacher_meta["train_seconds"])
     obs, act = make_samples(ds.episodes(config.labels), config)
     obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
     obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
@@ -176,8 +187,9 @@ def train(
         callback_every=max(config.steps // curve_points, 1) if curve_points else 0,
         **config.fit_kwargs(),
         **config.loss_kwargs(),
+        **teacher_kwargs,
     )
-    seconds = time.perf_counter() - start - paused
+    seconds = time.perf_counter() - start - paused + teacher_seconds
     policy = ChunkPolicy(config, net, obs_norm, act_norm)
     key = cache_key(config, ds.sha256, seed)
     path = CACHE_DIR / checkpoint_name(config, key)
@@ -191,6 +203,7 @@ def train(
             dataset_sha256=ds.sha256,
             key=key,
             train_seconds=seconds,
+            **({"teacher_seconds": teacher_seconds} if teacher_kwargs else {}),
             loss_history=[
                 float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
             ],
@@ -215,9 +228,13 @@ def flop_per_step(config: TrainConfig) -> int:
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
     act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
+    objective, extra = objectives.get(config.objective), {}
+    if getattr(objective, "TEACHER", None) is not None:  # the teacher's forward passes count
+        teacher = ChunkPolicy.build_net(replace(config, objective=objective.TEACHER, variant=None))
+        extra = {"teacher": teacher.requires_grad_(False)}
     with FlopCounterMode(display=False) as counter:
-        loss = objectives.get(config.objective).loss(
-            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs()
+        loss = objective.loss(
+            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs(), **extra
         )
         loss.backward()
     return int(counter.get_total_flops())

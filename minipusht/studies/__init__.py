@@ -36,6 +36,7 @@ NAMES = (
     "chunk",
     "quality",
     "precision",
+    "shortcuts",
 )
 
 
