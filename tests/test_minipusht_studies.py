@@ -87,6 +87,27 @@ def test_critical_states_are_sorted_and_perturbations_are_feasible(demos):
     assert not np.allclose(moved["perturbed"], zero["perturbed"])
 
 
+def test_critical_states_have_near_neighbours_with_distant_chunks(demos):
+    """The chosen states are ambiguous, not merely isolated: every one has its neighbours (other
+    demonstrations) within ``probe.NEAR`` in agent position, block position and angle, and a
+    chunk spread above the typical step's; the figures are recomputed here by hand."""
+    index, ambiguity = probe.critical_states(demos, n=10, candidates=2000)
+    rows = probe.describe_critical_states(demos, index, candidates=2000)
+    for row, amb in zip(rows, ambiguity, strict=True):
+        assert row["ambiguity"] == pytest.approx(amb, abs=1e-3)
+        assert row["ambiguity"] > row["median_ambiguity"]
+        near = [row[c] for c in probe.NEAR_COLUMNS]
+        assert all(d <= limit for d, limit in zip(near, probe.NEAR, strict=True)), row
+    hood = probe.neighbourhoods(demos, index[:1])
+    i, nb = index[0], hood["neighbours"][0]
+    latest = demos.steps["histories"][:, -1]
+    assert not np.isin(demos.steps["episode"][nb], demos.steps["episode"][i]).any()
+    agent = np.linalg.norm(latest[nb, :2] - latest[i, :2], axis=-1).mean()
+    assert rows[0]["neighbour_agent_px"] == pytest.approx(agent, abs=0.05)  # rounded to 0.1 px
+    end = np.linalg.norm(demos.steps["chunks"][nb, -1] - demos.steps["chunks"][i, -1], axis=-1)
+    assert rows[0]["chunk_end_apart_px"] == pytest.approx(end.mean(), abs=0.05)
+
+
 def test_lipschitz_of_a_constant_policy(demos):
     class Constant:
         def predict(self, history, generator=None):

@@ -62,12 +62,12 @@ CLAIMS = [
     Claim(
         "E3", "policy Lipschitz (zeroth order, action perturbation), Push-T state: regression "
         "0.90, flow 0.45",
-        "100 critical states x 64 perturbations, 3 seeds, P1 policies. As printed (eps 0.1): "
-        "regression 11.6, flow 12.2, MIP 11.5; by finite difference in the observation: "
-        "regression 0.83, MIP 0.87, flow 1.20.",
+        "100 ambiguous states (near neighbours, distant chunks) x 64 perturbations, 3 seeds, P1 "
+        "policies, eps 0.1. As printed: regression 9.05, MIP 8.99, flow 10.34; by finite "
+        "difference: regression 1.28, MIP 1.36, flow 1.89 (flow - regression +0.62 "
+        "[+0.16, +1.07]).",
         ("python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results",),
-        "**not reproduced**: flow is the steepest policy by the finite difference, level by the "
-        "printed estimate",
+        "**not reproduced**: flow is steeper than regression by both estimates, paired by seed",
         ("minipusht/results/lipschitz.csv",),
         f"{PUSHT}#e3-policy-lipschitz-constants-lipschitz",
     ),

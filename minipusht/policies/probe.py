@@ -6,7 +6,12 @@
 - ``critical_states``: the appendix's "states with the highest action ambiguity", made
   concrete: for a demonstration step, the mean distance between its action chunk and the chunks
   of its ``k`` nearest states from *other* demonstrations (same-episode neighbours are the
-  adjacent time steps and would always agree).
+  adjacent time steps and would always agree). "Nearest" is measured on the z-scored
+  block-frame features (``Demos.neighbourhood``: the agent seen from the block, 2 numbers, and
+  the goal pose seen from the block, 4), so that the agent and the block both count; on the 18
+  keypoint features 16 are the T's corners and the agent would barely matter.
+  ``describe_critical_states`` says in pixels and degrees how near the neighbours are and how
+  far apart their demonstrated chunks go: the evidence that a chosen state is ambiguous.
 - ``perturbed_histories``: the appendix's feasible perturbation: restore a demonstration
   state, execute the expert's action with Gaussian noise (in normalised units) for one step,
   and return the state histories the policy would then see.
@@ -76,6 +81,13 @@ class Demos:
         chunks = act_z(steps["chunks"]).reshape(len(feats), -1)
         return cls(steps, obs_z, act_z, obs, chunks)
 
+    def neighbourhood(self) -> np.ndarray:
+        """``(N, n_obs * 6)``: every step's history as z-scored block-frame features (agent and
+        goal pose seen from the block), the space ``critical_states`` finds neighbours in."""
+        histories = self.steps["histories"]
+        feats = features(histories, "block").reshape(len(histories), histories.shape[1], -1)
+        return ZScore.fit(feats)(feats).reshape(len(histories), -1)
+
     def encode_histories(self, histories: np.ndarray) -> np.ndarray:
         """(..., n_obs, 5) states -> (..., n_obs * 18) normalised observations."""
         z = self.obs_z(features(histories))
@@ -112,24 +124,81 @@ def nearest(base: np.ndarray, query: np.ndarray, k: int, exclude=None) -> np.nda
     return np.concatenate(out)
 
 
+# A critical state's neighbours must be near in the world: mean agent distance (px), block
+# distance (px) and block angle (degrees) over its k neighbours at most these.
+NEAR = (10.0, 10.0, 10.0)
+
+
 def critical_states(
     demos: Demos, n: int = 100, k: int = 5, candidates: int = 5000, seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
     """(indices of the ``n`` most ambiguous steps, their ambiguity), most ambiguous first.
 
     Ambiguity of a step = mean L2 distance (normalised units, whole chunk) between its action
-    chunk and those of its ``k`` nearest steps (normalised observation) from other episodes.
-    ``candidates`` steps drawn without replacement (``numpy`` generator of ``seed``) are scored.
+    chunk and those of its ``k`` nearest steps (``Demos.neighbourhood``) from other episodes.
+    ``candidates`` steps drawn without replacement (``numpy`` generator of ``seed``) are scored;
+    only those whose neighbours are within ``NEAR`` count (else a state with no near neighbour
+    would look ambiguous merely because its "neighbours" are elsewhere).
     """
+    pool = _candidates(demos, candidates, seed)
+    hood = neighbourhoods(demos, pool, k)
+    near = np.all(np.stack([hood[name] for name in NEAR_COLUMNS], 1) <= NEAR, axis=1)
+    order = np.flatnonzero(near)[np.argsort(-hood["ambiguity"][near], kind="stable")][:n]
+    return pool[order], hood["ambiguity"][order]
+
+
+NEAR_COLUMNS = ("neighbour_agent_px", "neighbour_block_px", "neighbour_angle_deg")
+
+
+def _candidates(demos: Demos, candidates: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    pool = rng.choice(len(demos.obs), min(candidates, len(demos.obs)), replace=False)
-    episode = demos.steps["episode"]
+    return rng.choice(len(demos.obs), min(candidates, len(demos.obs)), replace=False)
+
+
+def neighbourhoods(demos: Demos, index: np.ndarray, k: int = 5) -> dict[str, np.ndarray]:
+    """Per step of ``index (S,)``: its ``k`` nearest steps from other episodes (``neighbours
+    (S, k)``, in ``Demos.neighbourhood``), their ``ambiguity`` (see ``critical_states``), how
+    near they are at the latest state (mean agent and block distance in pixels, block angle in
+    degrees: ``NEAR_COLUMNS``) and how far apart the demonstrated chunks go
+    (``chunk_end_apart_px``: mean distance between the neighbours' and the step's own action at
+    the chunk's end), each ``(S,)``."""
+    index = np.asarray(index)
+    space, episode = demos.neighbourhood(), demos.steps["episode"]
     nb = nearest(
-        demos.obs, demos.obs[pool], k, lambda rows: episode[pool[rows]][:, None] == episode[None]
+        space, space[index], k, lambda rows: episode[index[rows]][:, None] == episode[None]
     )
-    spread = np.linalg.norm(demos.chunks[nb] - demos.chunks[pool][:, None], axis=-1).mean(1)
-    order = np.argsort(-spread)[:n]
-    return pool[order], spread[order]
+    spread = np.linalg.norm(demos.chunks[nb] - demos.chunks[index][:, None], axis=-1).mean(1)
+    latest, chunks = demos.steps["histories"][:, -1], demos.steps["chunks"]
+    own, near = latest[index][:, None], latest[nb]
+    turn = np.abs(np.angle(np.exp(1j * (near[..., 4] - own[..., 4]))))
+    return {
+        "neighbours": nb,
+        "ambiguity": spread,
+        "neighbour_agent_px": np.linalg.norm(near[..., :2] - own[..., :2], axis=-1).mean(1),
+        "neighbour_block_px": np.linalg.norm(near[..., 2:4] - own[..., 2:4], axis=-1).mean(1),
+        "neighbour_angle_deg": np.degrees(turn).mean(1),
+        "chunk_end_apart_px": np.linalg.norm(
+            chunks[nb, -1] - chunks[index][:, None, -1], axis=-1
+        ).mean(1),
+    }
+
+
+def describe_critical_states(
+    demos: Demos, index: np.ndarray, k: int = 5, candidates: int = 5000, seed: int = 0
+) -> list[dict]:
+    """Why each step of ``index`` counts as ambiguous, one row per step: ``neighbourhoods``'
+    figures beside the median ambiguity of ``candidates`` random steps (``critical_states``'
+    draw): near neighbours whose demonstrated chunks go far apart."""
+    typical = float(
+        np.median(neighbourhoods(demos, _candidates(demos, candidates, seed), k)["ambiguity"])
+    )
+    hood = neighbourhoods(demos, index, k)
+    columns = ("ambiguity", *NEAR_COLUMNS, "chunk_end_apart_px")
+    return [
+        {"index": int(i), "median_ambiguity": round(typical, 3)}
+        | {c: round(float(hood[c][row]), 3 if c == "ambiguity" else 1) for c in columns}
+        for row, i in enumerate(index)
+    ]
 
 
 def perturbed_histories(

@@ -103,10 +103,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("clusters", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
-    rows, panels = [], []
+    rows, panels, critical = [], [], {}
     for e in entries:
         policy, demos = zoo.load(e), probe.Demos.of(e.dataset)
         index, ambiguity = probe.critical_states(demos, N_CLUSTER_STATES)
+        if e.dataset not in critical:
+            described = probe.describe_critical_states(demos, index)
+            critical[e.dataset] = [{"dataset": e.dataset} | row for row in described]
         for rank, (i, amb) in enumerate(zip(index, ambiguity, strict=True)):
             history = demos.steps["histories"][i]
             generator = torch.Generator().manual_seed(e.seed)
@@ -133,6 +136,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             print(rows[-1], flush=True)
             panels.append((e, rank, z, q, demos.chunks[i]))
     report.write_csv(out_dir / "clusters_runs.csv", rows)
+    report.write_csv(out_dir / "clusters_critical_states.csv",
+                     [row for rows_ in critical.values() for row in rows_])  # fmt: skip
     report.write_csv(
         out_dir / "clusters.csv",
         report.mean_std(

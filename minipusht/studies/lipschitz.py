@@ -20,7 +20,10 @@ normalised action units), everything in z-scored units of the training data:
 Actions are the first of each predicted chunk (the demonstrated action is one step). The flow
 policy samples with one z per state shared by the nominal and all perturbed observations
 (common random numbers): otherwise the ratio would measure the spread of its samples.
-Means over states; across seeds, mean ± sample std.
+Means over states; across seeds, mean ± sample std. Writes ``lipschitz_critical_states.csv``
+(why each state is ambiguous, ``probe.describe_critical_states``) and
+``lipschitz_paired.csv`` (flow and MIP minus regression at ``EPS``, paired by seed; lower is
+smoother, so a negative difference whose interval excludes 0 is "better").
 """
 
 from __future__ import annotations
@@ -100,6 +103,8 @@ def run(
     zoo.prepare(entries, jobs, progress)
     demos = probe.Demos.of(entries[0].dataset)
     index, ambiguity = probe.critical_states(demos, N_STATES)
+    report.write_csv(out_dir / "lipschitz_critical_states.csv",
+                     probe.describe_critical_states(demos, index))  # fmt: skip
     probes = {eps: probe.perturbed_histories(demos, index, N_PERTURB, eps) for eps in EPSILONS}
     rows = []
     for e in entries:
@@ -115,6 +120,11 @@ def run(
         s["paper"] = PAPER.get(s["method"], "")
     report.write_csv(out_dir / "lipschitz_runs.csv", rows)
     report.write_csv(out_dir / "lipschitz.csv", summary)
+    at_eps = [r for r in rows if r["eps"] == EPS]
+    paired = [d | {"eps": EPS} for value in ("lipschitz_obs", "lipschitz_printed")
+              for d in report.paired_differences(at_eps, "regression", value, by="method",
+                                                 lower_is_better=True)]  # fmt: skip
+    report.write_csv(out_dir / "lipschitz_paired.csv", paired)
     plot(rows, summary, float(np.mean(ambiguity)), out_dir / "lipschitz.png")
     return rows
 
