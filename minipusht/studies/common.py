@@ -65,6 +65,18 @@ def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]
     return summary
 
 
+def write_paired(
+    rows: list[dict], baseline: str, by: str, path: Path, values=("score", "success"), **extra
+) -> list[dict]:
+    """``report.paired_differences`` of every group of ``by`` against ``baseline``, paired by
+    seed, for each of ``values`` (score first: the paper's metric), each row tagged with the
+    columns ``extra``; written to ``path`` and returned."""
+    out = [d | extra for value in values
+           for d in report.paired_differences(rows, baseline, value, by=by)]  # fmt: skip
+    report.write_csv(path, out)
+    return out
+
+
 def method_label(e: zoo.Entry) -> str:
     """``objective`` or ``objective[variant]``."""
     return e.config.objective + (f"[{e.config.variant}]" if e.config.variant else "")
@@ -75,22 +87,26 @@ def method_key(e: zoo.Entry) -> dict:
     return {"method": method_label(e)}
 
 
-def outcome_bars(summary, rows, label_key, path, title, paper=None) -> None:
-    """Success and score bars per label, one dot per seed when there are several; ``paper``
-    (label -> success) drawn as red ticks where it is a number."""
+def outcome_bars(
+    summary, rows, label_key, path, title, paper=None, paper_label="paper (Tool-Hang success)"
+) -> None:
+    """Score and success bars per label (the paper's metric, score, first), one dot per seed
+    when there are several; ``paper`` (label -> the paper's success rate, on the task
+    ``paper_label`` names) drawn as hollow red circles on the success panel where it is a
+    number."""
     labels = [str(s[label_key]) for s in summary]
     several = len(rows) > len(summary)
     fig, axes = report.figure(1, 2, figsize=(max(8, 0.9 * len(labels) + 3), 3.6))
-    for ax, value in zip(axes, ("success", "score"), strict=True):
+    for ax, value in zip(axes, ("score", "success"), strict=True):
         report.bars(ax, labels, summary, value, rows if several else None, label_key)
         ax.set_title(f"{title}: {value}", fontsize=9)
         ax.set_ylim(0, 1.05)
-    for i, label in enumerate(labels):
-        if paper and isinstance(paper.get(label), float):
-            axes[0].plot(i, paper[label], "r_", ms=14, mew=2)
-    if paper:
-        axes[0].plot([], [], "r_", ms=10, mew=2, label="paper (Tool-Hang)")
-        axes[0].legend(fontsize=7)
+    marks = [(i, paper[lab]) for i, lab in enumerate(labels)
+             if paper and isinstance(paper.get(lab), float)]  # fmt: skip
+    if marks:
+        axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
+                     label=paper_label)  # fmt: skip
+        axes[1].legend(fontsize=7)
     report.save(fig, path)
 
 

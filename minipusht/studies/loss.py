@@ -4,10 +4,13 @@
     python -m minipusht loss --seeds 0 1 2 --out minipusht/results   # the committed results
 
 Each policy keeps the P1 defaults but for its norm, on the P1 evaluation states (``common``).
+``loss_paired.csv``: per objective L1 minus L2, and under each norm flow and MIP minus
+regression, paired by seed.
 """
 
 from __future__ import annotations
 
+from minipusht import report
 from minipusht.policies import zoo
 from minipusht.studies import common
 
@@ -21,7 +24,8 @@ def needs(seed: int) -> list[zoo.Entry]:
 
 
 def key(e: zoo.Entry) -> dict:
-    return {"label": f"{e.config.objective} {e.config.loss.upper()}"}
+    c = e.config
+    return {"label": f"{c.objective} {c.loss.upper()}", "objective": c.objective, "loss": c.loss}
 
 
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
@@ -29,5 +33,20 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("loss", rows, out_dir, ("label",))
+    paired = []
+    for o in zoo.CORE:  # what the norm does to each objective
+        mine = [r for r in rows if r["objective"] == o]
+        paired += [d | {"comparison": "L1 - L2"} for d in _paired(mine, f"{o} L2")]
+    for n in ("L2", "L1"):  # the ordering under each norm
+        mine = [r for r in rows if r["loss"] == n.lower()]
+        paired += [
+            d | {"comparison": f"- regression {n}"} for d in _paired(mine, f"regression {n}")
+        ]
+    report.write_csv(out_dir / "loss_paired.csv", paired)
     common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss")
     return rows
+
+
+def _paired(rows: list[dict], baseline: str) -> list[dict]:
+    return [d for value in ("score", "success")
+            for d in report.paired_differences(rows, baseline, value, by="label")]  # fmt: skip

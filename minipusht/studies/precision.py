@@ -5,7 +5,9 @@ threshold, where the paper's gap between objectives (Tool-Hang, a precise task) 
     python -m minipusht precision --seeds 0 1 2 --out minipusht/results   # the committed results
 
 The episode runs on until coverage exceeds the threshold (``THRESHOLDS``); the standard task is
-unchanged at 0.95. Policies: those of the ``variants`` study.
+unchanged at 0.95. Policies: those of the ``variants`` study. ``precision_paired.csv``: each
+policy minus MIP at each threshold, paired by seed. The score (mean max reward) here is
+``clip(coverage / threshold, 0, 1)``: at 0.98 it moves little, so success is this study's number.
 """
 
 from __future__ import annotations
@@ -34,6 +36,12 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, common.method_key, evals)
     summary = common.write_tables("precision", rows, out_dir, ("method", "threshold"))
+    paired = []
+    for t in THRESHOLDS:  # each policy minus MIP at each threshold, paired by seed
+        mine = [r for r in rows if r["threshold"] == t]
+        paired += [d | {"threshold": t} for value in ("success", "score")
+                   for d in report.paired_differences(mine, "mip", value, by="method")]  # fmt: skip
+    report.write_csv(out_dir / "precision_paired.csv", paired)
     methods = list(dict.fromkeys(r["method"] for r in rows))
     fig, ax = report.figure(figsize=(max(8, 0.9 * len(methods) + 3), 3.6))
     width = 0.8 / len(THRESHOLDS)

@@ -4,7 +4,8 @@
     python -m minipusht variants --seeds 0 1 2 --out minipusht/results   # the committed results
 
 P1's five objectives and the seven variants of ``zoo.VARIANTS``, each with the P1 defaults
-otherwise, on the P1 evaluation states (``common``); straight flow at NFE 1, 3 and 9.
+otherwise, on the P1 evaluation states (``common``); straight flow at NFE 1, 3 and 9. Each
+minus MIP, paired by seed, in ``variants_paired.csv``.
 """
 
 from __future__ import annotations
@@ -15,13 +16,17 @@ from minipusht.studies import common
 
 CLAIMS = ("C1", "C3")
 SUMMARY = "TSD, MIP variants, RR, SF"
-PAPER = {  # Tool-Hang success (claim C1)
+# Tool-Hang success as printed (claim C1; the paper's precise task, not Push-T): drawn on the
+# success panel, tabled beside ours.
+PAPER = {
     "tsd": 0.80,
     "mip": 0.80,
     "mip_nosup[printed]": 0.42,
     "mip_dagger": 0.64,
     "residual_regression": 0.54,
-    "straight_flow": "0.54 / 0.55 / 0.52 (NFE 1/3/9)",
+    "straight_flow NFE 1": 0.54,
+    "straight_flow NFE 3": 0.55,
+    "straight_flow NFE 9": 0.52,
 }
 
 
@@ -45,8 +50,11 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     report.write_csv(out_dir / "variants_runs.csv", rows)
     for r in rows:
         r["label"] = r["method"] + (f" NFE {r['nfe']}" if r["nfe"] != "" else "")
-    summary = report.mean_std(rows, ("label",), ("success", "score"))
+    summary = report.mean_std(rows, ("label",), ("score", "success"))
+    for s in summary:
+        s["paper_tool_hang_success"] = PAPER.get(s["label"], "")
     report.write_csv(out_dir / "variants.csv", summary)
+    common.write_paired(rows, "mip", "label", out_dir / "variants_paired.csv")
     common.outcome_bars(
         summary, rows, "label", out_dir / "variants.png", "objectives and variants", PAPER
     )

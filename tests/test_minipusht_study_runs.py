@@ -1,0 +1,116 @@
+"""The zoo studies end to end on a tiny zoo: every policy a few-step, 8-channel U-Net trained on
+two demonstrations of its style, one episode each. What is checked is the plumbing (which
+policies, which rows, the paired differences against the right baseline, the columns the
+results README reads), not the numbers."""
+
+import csv
+
+import pytest
+import torch
+
+from minipusht import data
+from minipusht.policies import training, zoo
+from minipusht.studies import deterministic, loss, precision, quality, variants
+
+TINY = {"hidden": 8, "depth": 1, "steps": 4, "batch_size": 32, "ema": None}
+
+
+@pytest.fixture
+def tiny_zoo(tmp_path, monkeypatch):
+    """``zoo.entry`` with ``TINY`` training on 2 demonstrations per expert style, a fresh cache."""
+    torch.set_num_threads(1)
+    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
+    monkeypatch.setattr(deterministic, "CACHE_DIR", tmp_path / "cache")
+    styles = {}
+    for style in zoo.QUALITY_DATA:
+        styles[style] = str(tmp_path / f"{style}.npz")
+        data.save(data.collect(style, 2, seed=3, progress=False), styles[style])
+    real_entry, default = zoo.entry, zoo.DEFAULT_DATA
+
+    def entry(objective, seed=0, dataset=default, **changes):
+        dataset = styles["deterministic"] if dataset == default else dataset
+        return real_entry(objective, seed, dataset, **(TINY | changes))
+
+    monkeypatch.setattr(zoo, "entry", entry)
+    monkeypatch.setattr(zoo, "QUALITY_DATA", styles)
+    labels = {styles["deterministic"]: "original", styles["multimodal"]: "multimodal"}
+    monkeypatch.setattr(deterministic, "DATA_LABELS", labels)
+    return styles
+
+
+def read(path) -> list[dict]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_variants_pairs_every_policy_with_mip(tiny_zoo, tmp_path):
+    variants.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    summary = read(tmp_path / "variants.csv")
+    labels = [s["label"] for s in summary]
+    assert "straight_flow NFE 9" in labels and "mip_nosup[printed]" in labels
+    assert {"score_mean", "success_mean", "paper_tool_hang_success"} <= set(summary[0])
+    assert {s["label"]: s["paper_tool_hang_success"] for s in summary}["mip_dagger"] == "0.64"
+    paired = read(tmp_path / "variants_paired.csv")
+    assert {p["label"] for p in paired} == set(labels) - {"mip"}
+    assert all(p["baseline"] == "mip" and p["pairs"] == "2" for p in paired)
+
+
+def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):
+    loss.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    paired = read(tmp_path / "loss_paired.csv")
+    norm = [(p["label"], p["baseline"]) for p in paired if p["comparison"] == "L1 - L2"]
+    assert set(norm) == {(f"{o} L1", f"{o} L2") for o in zoo.CORE}
+    under_l1 = {p["label"] for p in paired if p["comparison"] == "- regression L1"}
+    assert under_l1 == {"flow L1", "mip L1"}
+
+
+def test_precision_pairs_with_mip_at_each_threshold(tiny_zoo, tmp_path):
+    precision.run(seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
+    rows = read(tmp_path / "precision_runs.csv")
+    assert {r["threshold"] for r in rows} == {str(t) for t in precision.THRESHOLDS}
+    paired = read(tmp_path / "precision_paired.csv")
+    assert {p["threshold"] for p in paired} == {str(t) for t in precision.THRESHOLDS}
+    assert all(p["baseline"] == "mip" for p in paired)
+
+
+def test_quality_pairs_gaps_costs_and_extra_costs(tiny_zoo, tmp_path):
+    quality.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    summary = read(tmp_path / "quality.csv")
+    paper = {s["label"]: s["paper_tool_hang_success"] for s in summary}
+    assert paper["mip deterministic"] == "0.71" and paper["flow noisy"] == "0.49"
+    assert paper["mip multimodal"] == ""  # another style, not worse data: no paper number
+    paired = read(tmp_path / "quality_paired.csv")
+    kinds = {p["comparison"] for p in paired}
+    assert kinds == {"minus regression", "minus deterministic data", "cost minus regression's"}
+    costs = [p for p in paired if p["comparison"] == "cost minus regression's"]
+    assert {p["style"] for p in costs} == {"multimodal", "noisy", "delayed"}
+    # The cost of a style is the drop from the good data, recomputed here from the runs.
+    runs = read(tmp_path / "quality_runs.csv")
+    score = {(r["objective"], r["style"], r["seed"]): float(r["score"]) for r in runs}
+    drop = [score["flow", "noisy", s] - score["flow", "deterministic", s] for s in ("0", "1")]
+    wanted = ("minus deterministic data", "flow", "noisy", "score")
+    (row,) = [
+        p for p in paired if (p["comparison"], p["objective"], p["style"], p["value"]) == wanted
+    ]
+    assert float(row["diff"]) == pytest.approx(sum(drop) / 2, abs=1e-4)
+    base = [score["regression", "noisy", s] - score["regression", "deterministic", s]
+            for s in ("0", "1")]  # fmt: skip
+    wanted = ("cost minus regression's", "flow", "noisy", "score")
+    (row,) = [p for p in costs if (p["comparison"], p["objective"], p["style"], p["of"]) == wanted]
+    assert float(row["diff"]) == pytest.approx((sum(drop) - sum(base)) / 2, abs=1e-4)
+
+
+def test_deterministic_trains_on_the_relabelled_data(tiny_zoo, tmp_path, monkeypatch):
+    """A tiny flow cannot succeed, so the relabelling is stood in for by expert demos; the
+    study must then train the three objectives on that data and pair them per dataset."""
+    stand_in = data.collect("deterministic", 2, seed=9, progress=False)
+    monkeypatch.setattr(deterministic, "relabel", lambda policy, seed, progress: stand_in)
+    deterministic.run(seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
+    runs = read(tmp_path / "deterministic_runs.csv")
+    assert [(r["data"], r["method"]) for r in runs[-3:]] == [("relabelled", o) for o in zoo.CORE]
+    assert read(tmp_path / "deterministic_relabel.csv")[0]["demos"] == "2"  # the stand-in's
+    paired = read(tmp_path / "deterministic_paired.csv")
+    assert {p["data"] for p in paired} == {"original", "multimodal", "relabelled"}
+    summary = read(tmp_path / "deterministic.csv")
+    assert {s["label"]: s["paper_success"] for s in summary}["flow relabelled"] == "0.72"
