@@ -9,6 +9,13 @@ on it; the command prints the 1-minute load average next to them for that reason
 
     python -m toyexp.bench                      # every task, default steps
     python -m toyexp.bench --task lie --steps 200
+    python -m toyexp.bench --batching           # the optimiser and seed-batching options
+
+``--batching`` times instead, in one run, what the trainer offers for small networks: Adam's
+``foreach`` against its ``fused`` update, and 3 seeds trained one after the other against 3
+seeds trained as one batched model (``train.fit_seeds``), for the default toy network (64 wide,
+batch 50) and the ``--full`` one (256 wide), regression and MIP. Each figure is the best of 3
+repeats; the ratios are to one seed with ``foreach`` (today's ``fit``) timed in the same run.
 """
 
 import argparse
@@ -18,8 +25,56 @@ from dataclasses import replace
 
 import torch
 
-from . import tasks
+from . import nets, tasks, train
 from .runner import make_jobs, run_job, task_configs
+
+
+def _best(fn, repeats: int = 3) -> float:
+    fn()  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def batching(steps: int = 300) -> list[dict]:
+    """Seconds for ``steps`` steps of: one seed (foreach, fused), 3 seeds one after the other
+    (fused) and 3 seeds batched (foreach, fused); one thread, random data of the sin task's
+    shapes (1 -> 1), the default and the ``--full`` width."""
+    seeds, out = [0, 1, 2], []
+    gen = torch.Generator().manual_seed(0)
+    data = [(torch.randn(200, 1, generator=gen), torch.randn(200, 1, generator=gen)) for _ in seeds]
+    for hidden in (64, 256):
+        for name in ("regression", "mip"):
+
+            def build(seed, hidden=hidden):
+                torch.manual_seed(seed)
+                return nets.ConditionalMLP(1, 1, hidden=hidden, depth=3)
+
+            kw = {"steps": steps, "batch_size": 50, "lr": 1e-3, "progress": False}
+
+            def one(fused, name=name, build=build, kw=kw):
+                train.fit(name, build(0), *data[0], seed=0, fused=fused, **kw)
+
+            def sequential(name=name, build=build, kw=kw):
+                for (o, a), s in zip(data, seeds, strict=True):
+                    train.fit(name, build(s), o, a, seed=s, fused=True, **kw)
+
+            def together(fused, name=name, build=build, kw=kw):
+                train.fit_seeds(name, [build(s) for s in seeds], [d[0] for d in data],
+                                [d[1] for d in data], seeds=seeds, fused=fused, **kw)  # fmt: skip
+
+            out.append({
+                "network": f"{name} {hidden}x3, batch 50",
+                "one seed, foreach": _best(lambda: one(False)),  # noqa: B023
+                "one seed, fused": _best(lambda: one(True)),  # noqa: B023
+                "3 seeds in turn, fused": _best(sequential),
+                "3 seeds batched, foreach": _best(lambda: together(False)),  # noqa: B023
+                "3 seeds batched, fused": _best(lambda: together(True)),  # noqa: B023
+            })  # fmt: skip
+    return out
 
 
 def main(argv=None) -> None:
@@ -33,10 +88,21 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--steps", type=int, default=None, help="override the training steps")
     parser.add_argument("--seed", type=int, default=0, help="seed of the timed networks")
+    parser.add_argument(
+        "--batching", action="store_true", help="time the optimiser and seed-batching options"
+    )
     args = parser.parse_args(argv)
     if args.steps is not None and args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     torch.set_num_threads(1)
+    if args.batching:
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"{args.steps or 300} steps, one thread, best of 3; 1-minute load {load:.2f}")
+        for row in batching(args.steps or 300):
+            base = row["one seed, foreach"]
+            cells = [f"{k} {v:5.2f} s ({v / base:4.2f}x)" for k, v in row.items() if k != "network"]
+            print(f"{row['network']:26s} " + "; ".join(cells))
+        return
     start = time.perf_counter()
     jobs = make_jobs(
         args.task,

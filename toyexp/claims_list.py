@@ -243,9 +243,11 @@ CLAIMS = [
     ),
     Claim(
         "D1", "deterministic policies are as diverse as stochastic flow",
-        "Route around the T from 100 shared states, multimodal data, 2 seeds: entropy expert "
-        "1.55 bits, regression 1.49, MIP 1.50, flow z ~ N 1.29, flow z = 0 0.88.",
-        ("python -m minipusht diversity --seeds 0 1",), f"**reproduced** ({STALE})",
+        "Route around the T from 100 shared states, multimodal data, 3 seeds: entropy expert "
+        "1.50 bits, regression 1.55, MIP 1.51, flow z = 0 1.50, flow z ~ N 1.49 (all level "
+        "with sampled flow, paired).",
+        ("python -m minipusht diversity --seeds 0 1 2 --out minipusht/results",),
+        "**reproduced**",
         ("minipusht/results/diversity.csv",), f"{PUSHT}#d1-behaviour-diversity-diversity",
     ),
     Claim(

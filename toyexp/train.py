@@ -75,6 +75,7 @@ def fit(
     lr_final: float = 0.0,
     grad_clip: float | None = None,
     precision: str = "fp32",
+    fused: bool = False,
     callback: Callable[[int, torch.nn.Module], None] | None = None,
     callback_every: int = 0,
     progress: bool = True,
@@ -97,6 +98,9 @@ def fit(
         lr_final: the decayed rate at the last step, as a fraction of ``lr``.
         grad_clip: clip the gradient's global norm to this (None: no clipping).
         precision: ``"fp32"``, or ``"bf16"`` for bfloat16 autocast of the loss (see above).
+        fused: Adam's fused update (one kernel per parameter) instead of the multi-tensor
+            ``foreach`` one: 3-4x faster optimiser steps for small networks, the same update up
+            to float rounding (so not bitwise the weights of a ``foreach`` run).
         callback: ``callback(step, model)`` after ``step`` steps (every ``callback_every``, and
             after the last), with the averaged weights under EMA; it must not change them.
         progress: show a tqdm bar with the running loss.
@@ -106,6 +110,110 @@ def fit(
         The training loss at every step (``steps`` floats).
     """
     module = objectives.get(objective)
+    _check(obs, act, steps, batch_size, lr_schedule, warmup, precision)
+    generator = torch.Generator(device=obs.device).manual_seed(seed)
+    batches = _Batches(obs.shape[0], batch_size, generator, obs.device)
+
+    def batch():
+        idx = batches.next()
+        return obs[idx], act[idx]
+
+    def losses(obs_b, act_b):
+        return module.loss(net, obs_b, act_b, generator=generator, **hparams)[None]
+
+    def clip(max_norm):
+        torch.nn.utils.clip_grad_norm_(net.parameters(), max_norm)
+
+    (history,) = _loop(
+        module, net, batch, losses, clip, steps=steps, lr=lr, ema=ema, ema_warmup=ema_warmup,
+        weight_decay=weight_decay, lr_schedule=lr_schedule, warmup=warmup, lr_final=lr_final,
+        grad_clip=grad_clip, precision=precision, device=obs.device, fused=fused, callback=callback,
+        callback_every=callback_every, progress=progress,
+    )  # fmt: skip
+    return history
+
+
+def fit_seeds(
+    objective: str | ModuleType,
+    nets: list[torch.nn.Module],
+    obs: list[torch.Tensor],
+    act: list[torch.Tensor],
+    *,
+    seeds: list[int],
+    steps: int,
+    batch_size: int,
+    lr: float,
+    ema: float | None = None,
+    ema_warmup: bool = False,
+    weight_decay: float = 0.0,
+    lr_schedule: str = "constant",
+    warmup: float = 0.0,
+    lr_final: float = 0.0,
+    grad_clip: float | None = None,
+    precision: str = "fp32",
+    fused: bool = False,
+    progress: bool = True,
+    **hparams,
+) -> list[list[float]]:
+    """``fit`` of ``nets[k]`` on ``(obs[k], act[k])`` from ``seeds[k]``, for every k at once.
+
+    The K networks share one architecture (each initialised by the caller, as for ``fit``) and
+    are trained as one batched model (``toyexp.batched``): same options as ``fit`` (no
+    ``callback``), every draw of seed k from its own generator, so each network ends where
+    ``fit`` would have taken it, up to float rounding. A hyper-parameter given as a list of K
+    networks (``teacher=[...]``, one per seed) is stacked likewise. The datasets may differ per
+    seed but must have the same number of rows and shapes. Returns the K loss histories.
+    """
+    from . import batched
+
+    module = objectives.get(objective)
+    k = len(nets)
+    if not (len(obs) == len(act) == len(seeds) == k) or k == 0:
+        raise ValueError(f"need one obs, act and seed per network, got {len(obs)}, {len(act)}, "
+                         f"{len(seeds)} for {k} networks")  # fmt: skip
+    for o, a in zip(obs, act, strict=True):
+        _check(o, a, steps, batch_size, lr_schedule, warmup, precision)
+    if len({tuple(o.shape) for o in obs}) > 1 or len({tuple(a.shape) for a in act}) > 1:
+        raise ValueError("fit_seeds needs every seed's data of the same shape")
+    device = obs[0].device
+    generators = [torch.Generator(device=device).manual_seed(s) for s in seeds]
+    placeholder = torch.Generator(device=device)
+    b = min(batch_size, obs[0].shape[0])
+    batches = [_Batches(obs[0].shape[0], batch_size, g, device) for g in generators]
+    model = batched.stack_networks(nets)
+    hparams = {name: batched.stack_networks(list(v)).requires_grad_(False)
+               if isinstance(v, (list, tuple)) and v and isinstance(v[0], torch.nn.Module) else v
+               for name, v in hparams.items()}  # fmt: skip
+
+    def batch():
+        idx = [q.next() for q in batches]
+        return (torch.cat([o[i] for o, i in zip(obs, idx, strict=True)]),
+                torch.cat([a[i] for a, i in zip(act, idx, strict=True)]))  # fmt: skip
+
+    def losses(obs_b, act_b):
+        with batched.SeedDraws(placeholder, generators, b), batched.split_by_seed(module, k):
+            out = module.loss(model, obs_b, act_b, generator=placeholder, **hparams)
+        if out.shape != (k,):
+            raise ValueError(f"{module.NAME}: its loss does not reduce through _common.error, "
+                             "so fit_seeds cannot split it by seed")  # fmt: skip
+        return out
+
+    def clip(max_norm):
+        batched.clip_per_seed(list(model.parameters()), max_norm)
+
+    histories = _loop(
+        module, model, batch, losses, clip, steps=steps, lr=lr, ema=ema, ema_warmup=ema_warmup,
+        weight_decay=weight_decay, lr_schedule=lr_schedule, warmup=warmup, lr_final=lr_final,
+        grad_clip=grad_clip, precision=precision, device=device, fused=fused, progress=progress,
+    )  # fmt: skip
+    batched.unstack_into(model, nets)
+    for net in nets:
+        net.eval()
+    return histories
+
+
+def _check(obs, act, steps, batch_size, lr_schedule, warmup, precision) -> None:
+    """``ValueError`` naming what is wrong with ``fit``'s arguments."""
     if obs.shape[0] != act.shape[0] or obs.dim() != 2:
         raise ValueError(
             f"need obs (N, obs_dim) and act (N, ...) with equal N, "
@@ -119,40 +227,61 @@ def fit(
         raise ValueError(f"warmup is a fraction of the steps in [0, 1), got {warmup}")
     if precision not in PRECISIONS:
         raise ValueError(f"unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
-    autocast = torch.autocast(obs.device.type, torch.bfloat16, enabled=precision == "bf16")
-    generator = torch.Generator(device=obs.device).manual_seed(seed)
+
+
+class _Batches:
+    """Minibatch indices of one seed: the data shuffled once per epoch by its generator."""
+
+    def __init__(self, n: int, batch_size: int, generator: torch.Generator, device) -> None:
+        self.n, self.size = n, min(batch_size, n)
+        self.generator, self.device = generator, device
+        self.order, self.cursor = torch.randperm(n, generator=generator, device=device), 0
+
+    def next(self) -> torch.Tensor:
+        if self.cursor + self.size > self.n:
+            self.order = torch.randperm(self.n, generator=self.generator, device=self.device)
+            self.cursor = 0
+        idx = self.order[self.cursor : self.cursor + self.size]
+        self.cursor += self.size
+        return idx
+
+
+def _loop(
+    module, model, batch, losses, clip, *, steps, lr, ema, ema_warmup, weight_decay,
+    lr_schedule, warmup, lr_final, grad_clip, precision, device, fused=False, callback=None,
+    callback_every=0, progress=True,
+) -> list[list[float]]:  # fmt: skip
+    """The loop ``fit`` and ``fit_seeds`` share: ``batch()`` -> minibatch, ``losses(obs, act)``
+    -> the per-seed losses ``(K,)`` (their sum is minimised), ``clip(max_norm)``; returns the
+    K loss histories and leaves the (averaged, under EMA) weights in ``model``."""
+    autocast = torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16")
     # foreach: one kernel per operation over all parameters, bitwise equal to the per-tensor
-    # loop (PyTorch's default off GPU), a few times faster for many small tensors.
+    # loop (PyTorch's default off GPU), a few times faster for many small tensors; fused: one
+    # kernel per parameter for the whole update, faster still (see ``fit``'s ``fused``).
+    impl = {"fused": True} if fused else {"foreach": True}
     if weight_decay:
-        optimizer = torch.optim.AdamW(
-            net.parameters(), lr=lr, weight_decay=weight_decay, foreach=True
-        )
+        optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, **impl)
     else:
-        optimizer = torch.optim.Adam(net.parameters(), lr=lr, foreach=True)
+        optimizer = torch.optim.Adam(model.parameters(), lr=lr, **impl)
     schedule = None
     if lr_schedule != "constant" or warmup > 0:
         schedule = torch.optim.lr_scheduler.LambdaLR(
             optimizer, lambda s: lr_factor(s, steps, lr_schedule, warmup, lr_final)
         )
-    averaged = copy.deepcopy(net).requires_grad_(False) if ema is not None else None
+    averaged = copy.deepcopy(model).requires_grad_(False) if ema is not None else None
     if averaged is not None:
-        avg_params, params = list(averaged.parameters()), list(net.parameters())
-    n, batch_size = obs.shape[0], min(batch_size, obs.shape[0])
-    order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
-    history: list[float] = []
-    net.train()
+        avg_params, params = list(averaged.parameters()), list(model.parameters())
+    histories: list[list[float]] = []
+    model.train()
     bar = tqdm(range(steps), desc=f"fit {module.NAME}", disable=not progress, leave=False)
     for step in bar:
-        if cursor + batch_size > n:
-            order, cursor = torch.randperm(n, generator=generator, device=obs.device), 0
-        idx = order[cursor : cursor + batch_size]
-        cursor += batch_size
+        obs_b, act_b = batch()
         with autocast:
-            loss = module.loss(net, obs[idx], act[idx], generator=generator, **hparams)
+            loss = losses(obs_b, act_b)
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.sum().backward()
         if grad_clip is not None:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+            clip(grad_clip)
         optimizer.step()
         if schedule is not None:
             schedule.step()
@@ -160,17 +289,18 @@ def fit(
             decay = ema_decay(step, ema, ema_warmup)
             with torch.no_grad():
                 torch._foreach_lerp_(avg_params, params, 1 - decay)  # avg += (1-decay)(p-avg)
-        history.append(loss.item())
+        histories.append(loss.tolist())
         if progress and (step % 50 == 0 or step == steps - 1):
-            bar.set_postfix(loss=f"{sum(history[-50:]) / len(history[-50:]):.4f}")
+            recent = [sum(h) / len(h) for h in histories[-50:]]
+            bar.set_postfix(loss=f"{sum(recent) / len(recent):.4f}")
         if callback is not None and (
             step == steps - 1 or (callback_every and (step + 1) % callback_every == 0)
         ):
-            model = averaged if averaged is not None else net
-            model.eval()
-            callback(step + 1, model)
-            net.train()
+            snapshot = averaged if averaged is not None else model
+            snapshot.eval()
+            callback(step + 1, snapshot)
+            model.train()
     if averaged is not None:
-        net.load_state_dict(averaged.state_dict())
-    net.eval()
-    return history
+        model.load_state_dict(averaged.state_dict())
+    model.eval()
+    return [list(seed) for seed in zip(*histories, strict=True)]

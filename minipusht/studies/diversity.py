@@ -6,6 +6,8 @@ diversity of behaviour as flow sampled stochastically.
 
 Behaviour here is the route a rollout takes around the T (``winding``, ``route``), counted over
 the same initial states for the multimodal expert and the policies trained on its 200 demos.
+``diversity_paired.csv``: each policy's route entropy (and route shares) minus sampled flow's,
+paired by seed.
 """
 
 from __future__ import annotations
@@ -91,6 +93,11 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     report.write_csv(out_dir / "diversity_runs.csv", rows)
     summary = report.mean_std(rows, ("method",), (*ROUTES, "route_entropy_bits"))
     report.write_csv(out_dir / "diversity.csv", summary)
+    policies = [r for r in rows if r["method"] != "expert"]
+    paired = []
+    for value in ("route_entropy_bits", *ROUTES):
+        paired += report.paired_differences(policies, "flow z=N", value, by="method")
+    report.write_csv(out_dir / "diversity_paired.csv", paired)
     fig, ax = report.figure(figsize=(9, 3.4))
     width = 0.8 / len(ROUTES)
     x = np.arange(len(summary))

@@ -1,0 +1,81 @@
+"""Several seeds trained as one batched model (``train.fit_seeds``) end where separate ``fit``
+runs end, per seed; and the fused optimiser is the same update."""
+
+import pytest
+import torch
+
+from toyexp import batched, nets, objectives, train
+
+SEEDS = [3, 4, 5]
+# Every option that touches the update: EMA with warm-up, AdamW, a schedule with warm-up, and
+# a clip small enough to act at every step (it is per seed in the batched model).
+OPTIONS = dict(steps=15, batch_size=16, lr=1e-3, ema=0.9, ema_warmup=True, weight_decay=1e-4,
+               lr_schedule="cosine", warmup=0.2, grad_clip=0.05, progress=False)  # fmt: skip
+# Batched and separate matmuls round differently (~1e-7 relative per operation); over 15 steps
+# that stays far below 1e-5, while a wrong draw or a shared gradient moves weights by ~1e-3.
+ATOL = 1e-5
+
+
+def build(name: str, seed: int, act_shape=(3, 2)) -> nets.ConditionalMLP:
+    torch.manual_seed(seed)
+    extra = getattr(objectives.get(name), "OBS_EXTRA", 0)
+    return nets.ConditionalMLP(2 + extra, act_shape, hidden=16, depth=2)
+
+
+def datasets(n: int = 40):
+    gen = torch.Generator().manual_seed(0)
+    return [(torch.randn(n, 2, generator=gen), torch.randn(n, 3, 2, generator=gen)) for _ in SEEDS]
+
+
+@pytest.mark.parametrize("name", ["regression", "flow", "mip", "tsd", "mip_obs", "ctm", "meanflow"])
+def test_batched_seeds_equal_separate_runs(name):
+    data = datasets()
+    teachers = None
+    if getattr(objectives.get(name), "TEACHER", None):
+        teachers = [build("flow", 100 + s).requires_grad_(False) for s in SEEDS]
+    separate = []
+    for k, ((obs, act), seed) in enumerate(zip(data, SEEDS, strict=True)):
+        net = build(name, seed)
+        extra = {"teacher": teachers[k]} if teachers else {}
+        separate.append((train.fit(name, net, obs, act, seed=seed, **OPTIONS, **extra), net))
+    together = [build(name, s) for s in SEEDS]
+    extra = {"teacher": teachers} if teachers else {}
+    histories = train.fit_seeds(name, together, [d[0] for d in data], [d[1] for d in data],
+                                seeds=SEEDS, **OPTIONS, **extra)  # fmt: skip
+    for (history, net), batched_history, batched_net in zip(
+        separate, histories, together, strict=True
+    ):
+        torch.testing.assert_close(torch.tensor(batched_history), torch.tensor(history),
+                                   atol=ATOL, rtol=1e-5)  # fmt: skip
+        for p, q in zip(net.state_dict().values(), batched_net.state_dict().values(), strict=True):
+            torch.testing.assert_close(q, p, atol=ATOL, rtol=0)
+    # The seeds really differ: a batched model that shared one seed's noise would not pass above.
+    assert histories[0] != histories[1]
+
+
+def test_a_draw_without_a_batch_dimension_and_unstackable_layers_are_refused():
+    gens = [torch.Generator().manual_seed(s) for s in SEEDS]
+    placeholder = torch.Generator()
+    with batched.SeedDraws(placeholder, gens, 4), pytest.raises(NotImplementedError, match="batch"):
+        torch.randn(5, generator=placeholder)
+    with batched.SeedDraws(placeholder, gens, 4):
+        pairs = torch.rand((2, 12), generator=placeholder)  # a (2, K * B) pair of times
+    expected = torch.cat([torch.rand((2, 4), generator=torch.Generator().manual_seed(s))
+                          for s in SEEDS], dim=1)  # fmt: skip
+    torch.testing.assert_close(pairs, expected, atol=0, rtol=0)
+    with pytest.raises(TypeError, match="cannot stack Conv1d"):
+        batched.stack_networks([torch.nn.Sequential(torch.nn.Conv1d(2, 2, 3)) for _ in SEEDS])
+
+
+def test_fused_adam_is_the_same_update_and_deterministic():
+    obs, act = datasets()[0]
+    runs = []
+    for fused in (False, True, True):
+        net = build("mip", 0)
+        history = train.fit("mip", net, obs, act, seed=0, fused=fused, **OPTIONS)
+        runs.append((history, [p.detach().clone() for p in net.parameters()]))
+    (foreach, w0), (fused, w1), (again, w2) = runs
+    assert fused == again and all(torch.equal(a, b) for a, b in zip(w1, w2, strict=True))
+    torch.testing.assert_close(torch.tensor(fused), torch.tensor(foreach), atol=ATOL, rtol=1e-5)
+    for a, b in zip(w0, w1, strict=True):
+        torch.testing.assert_close(b, a, atol=ATOL, rtol=0)
