@@ -179,6 +179,24 @@ def test_separation_tells_two_clusters_from_one():
     assert separation(blob) == pytest.approx(gaussian_separation(blob), rel=0.25)
 
 
+def test_q_gap_reference_and_the_paired_cluster_measures():
+    from minipusht.studies.clusters import paired, shuffled_q_gap
+
+    rng = np.random.default_rng(1)
+    labels = (rng.random(256) < 0.25).astype(int)
+    q = rng.normal(size=256)
+    # Labels unrelated to Q: the chance gap of a 64 / 192 split, ~ sqrt(1/64 + 1/192) * 0.8.
+    assert 0.07 < shuffled_q_gap(q, labels) < 0.15
+    assert shuffled_q_gap(q + 2 * labels, labels) < 0.15  # shuffling ignores the true split
+    rows = [{"dataset": "d", "seed": s, "separation": 4.0 + s, "gaussian_separation": 2.0,
+             "q_gap_in_std": 0.1, "q_gap_shuffled_in_std": 0.1 + 0.01 * s}
+            for s in range(3) for _ in range(2)]  # fmt: skip
+    out = {d["measure"]: d for d in paired(rows)}
+    assert out["separation"]["diff"] == pytest.approx(3.0) and out["separation"]["pairs"] == 3
+    assert out["separation"]["verdict"] == "better"  # better = the first measure is larger
+    assert out["q_gap_in_std"]["diff"] == pytest.approx(-0.01)
+
+
 def test_evaluate_from_start_states_with_a_first_chunk():
     policy = untrained("regression")
     start = np.array([[100.0, 100.0, 256.0, 256.0, 0.0]] * 2)

@@ -75,6 +75,20 @@ def gaussian_separation(x: np.ndarray, seed: int = 0) -> float:
     return separation(rng.multivariate_normal(x.mean(0), np.cov(x.T), len(x)), seed)
 
 
+def shuffled_q_gap(q: np.ndarray, labels: np.ndarray, seed: int = 0, n: int = 200) -> float:
+    """The Q gap between the two clusters (in units of Q's std) that cluster labels unrelated
+    to Q give: the mean over ``n`` random permutations of ``labels`` (numpy generator of
+    ``seed``). The reference for ``q_gap_in_std``: two clusters of 64 and 192 samples differ in
+    mean Q by about 0.1 std by chance alone."""
+    rng = np.random.default_rng(seed)
+    spread = max(q.std(), 1e-9)
+    gaps = []
+    for _ in range(n):
+        shuffled = rng.permutation(labels)
+        gaps.append(abs(q[shuffled == 0].mean() - q[shuffled == 1].mean()) / spread)
+    return float(np.mean(gaps))
+
+
 def q_values(
     policy, history: np.ndarray, chunks: np.ndarray, horizon: int, seed: int = 0
 ) -> np.ndarray:
@@ -131,11 +145,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
                     "q_mean": round(float(q.mean()), 4),
                     "q_std": round(float(q.std()), 4),
                     "q_gap_in_std": round(float(q_gap), 3),
+                    "q_gap_shuffled_in_std": round(shuffled_q_gap(q, labels, e.seed), 3),
                 }
             )
             print(rows[-1], flush=True)
             panels.append((e, rank, z, q, demos.chunks[i]))
     report.write_csv(out_dir / "clusters_runs.csv", rows)
+    report.write_csv(out_dir / "clusters_paired.csv", paired(rows))
     report.write_csv(out_dir / "clusters_critical_states.csv",
                      [row for rows_ in critical.values() for row in rows_])  # fmt: skip
     report.write_csv(
@@ -143,11 +159,40 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         report.mean_std(
             rows,
             ("dataset",),
-            ("separation", "gaussian_separation", "smaller_cluster", "q_std", "q_gap_in_std"),
+            (
+                "separation",
+                "gaussian_separation",
+                "smaller_cluster",
+                "q_std",
+                "q_gap_in_std",
+                "q_gap_shuffled_in_std",
+            ),  # fmt: skip
         ),
     )
     plot_clusters([p for p in panels if p[0].seed == seeds[0]], out_dir / "clusters.png")
     return rows
+
+
+def paired(rows: list[dict]) -> list[dict]:
+    """Per dataset, paired by seed (each seed's mean over its states): the samples' 2-means
+    separation minus a same-covariance Gaussian's (above 0: two clusters, not one blob), and
+    the clusters' Q gap minus the gap of shuffled labels (above 0: Q tells the clusters apart)."""
+    out = []
+    for dataset in dict.fromkeys(r["dataset"] for r in rows):
+        mine = [r for r in rows if r["dataset"] == dataset]
+        means = []
+        for seed in dict.fromkeys(r["seed"] for r in mine):
+            of_seed = [r for r in mine if r["seed"] == seed]
+            for measure in ("separation", "gaussian_separation", "q_gap_in_std",
+                            "q_gap_shuffled_in_std"):  # fmt: skip
+                value = float(np.mean([r[measure] for r in of_seed]))
+                means.append({"measure": measure, "seed": seed, "value": value})
+        for measure, baseline in (("separation", "gaussian_separation"),
+                                  ("q_gap_in_std", "q_gap_shuffled_in_std")):  # fmt: skip
+            pair = [m for m in means if m["measure"] in (measure, baseline)]
+            diffs = report.paired_differences(pair, baseline, "value", by="measure")
+            out += [d | {"dataset": dataset} for d in diffs]
+    return out
 
 
 def plot_clusters(panels, path) -> None:
