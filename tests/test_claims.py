@@ -58,6 +58,32 @@ def test_every_command_file_and_notebook_named_exists(claim):
     assert claim.verdict.startswith(("**", "*")), f"{claim.id}: the verdict leads in bold"
 
 
+def github_anchor(heading: str) -> str:
+    """The anchor GitHub gives a markdown heading: lower case, punctuation but hyphens and
+    underscores dropped, spaces to hyphens."""
+    text = heading.strip().lstrip("#").strip().lower()
+    return "".join(c for c in text if c.isalnum() or c in "-_ ").replace(" ", "-")
+
+
+def test_github_anchor_of_a_heading():
+    assert github_anchor("### M1: flow's sampling noise (`mean_action`)") == (
+        "m1-flows-sampling-noise-mean_action"
+    )
+    assert (
+        github_anchor("## P1: five objectives in closed loop")
+        == "p1-five-objectives-in-closed-loop"
+    )
+
+
+@pytest.mark.parametrize("claim", [c for c in CLAIMS if "#" in c.section], ids=lambda c: c.id)
+def test_every_section_link_lands_on_a_heading(claim):
+    path, anchor = claim.section.split("#")
+    headings = [line for line in (claims.REPO / path).read_text().splitlines()
+                if line.startswith("#")]  # fmt: skip
+    anchors = {github_anchor(h) for h in headings}
+    assert anchor in anchors, f"{claim.id}: no heading of {path} has the anchor #{anchor}"
+
+
 def test_write_readme_replaces_only_the_table(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(f"head\n{claims.BEGIN}\nold\n{claims.END}\ntail\n")

@@ -91,11 +91,14 @@ CLAIMS = [
     ),
     Claim(
         "M3", "one cluster of sampled actions at symmetric states; Q does not separate clusters",
-        "256 flow samples at the 4 most ambiguous states: 2-means separation 2.08 vs 1.97 for "
-        "a same-covariance Gaussian; Q differs between the halves by 0.36 of its std.",
-        ("python -m minipusht clusters",), f"**reproduced** ({STALE})",
+        "4 ambiguous states x 3 seeds, 256 flow samples: 2-means separation 4.54 "
+        "(deterministic data) / 4.37 (multimodal) vs 2.48 / 2.63 for a same-covariance "
+        "Gaussian (+2.06 [+0.80, +3.31] paired); Q gap 0.18 / 0.17 std vs 0.12 / 0.11 for "
+        "shuffled labels (level).",
+        ("python -m minipusht clusters --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: two clusters, not one; Q does not separate them",
         ("minipusht/results/clusters.csv",),
-        f"{PUSHT}#m3-one-cluster-of-samples-at-ambiguous-states-clusters",
+        f"{PUSHT}#m3-flows-samples-and-q-at-ambiguous-states-clusters",
     ),
     Claim(
         "C1", "MIP ≈ TSD ≈ flow > regression ≈ SF ≥ RR; MIP-NoSup, MIP-Dagger worse than MIP "
