@@ -65,8 +65,11 @@ def _train_config(args: argparse.Namespace):
         ]
         listing = "; ".join(with_variants)
         raise ValueError(f"{objective} has no variant {args.variant!r}; variants: {listing}")
+    from minipusht.policies.chunk import PRESETS
+
+    preset = PRESETS[args.preset] if getattr(args, "preset", None) else {}
     given = {f: getattr(args, f) for f in TrainConfig.__dataclass_fields__}
-    return TrainConfig(**{f: v for f, v in given.items() if v is not None})
+    return TrainConfig(**(preset | {f: v for f, v in given.items() if v is not None}))
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
@@ -309,6 +312,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(config, dataset checksum, seed): an identical request loads instead of retraining.",
     )
     _add_config_options(p)
+    p.add_argument(
+        "--preset",
+        choices=["paper"],
+        default=None,
+        help="paper: the authors' Push-T recipe (an MLP 512 wide, 8 blocks, expansion 4, "
+        "dropout 0.1; state observations; batch 1024, 300k steps, AdamW 1e-4, 20%% warm-up, EMA "
+        "0.995, clip 10): ~40 hours on 2 CPU cores, for a GPU; flags given beside it win",
+    )
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")

@@ -63,6 +63,9 @@ def test_a_draw_without_a_batch_dimension_and_unstackable_layers_are_refused():
     expected = torch.cat([torch.rand((2, 4), generator=torch.Generator().manual_seed(s))
                           for s in SEEDS], dim=1)  # fmt: skip
     torch.testing.assert_close(pairs, expected, atol=0, rtol=0)
+    dropping = [nets.ConditionalMLP(2, 3, hidden=8, depth=1, dropout=0.1) for _ in SEEDS]
+    with pytest.raises(TypeError, match="dropout"):
+        batched.stack_networks(dropping)
     with pytest.raises(TypeError, match="cannot stack Conv1d"):
         batched.stack_networks([torch.nn.Sequential(torch.nn.Conv1d(2, 2, 3)) for _ in SEEDS])
 

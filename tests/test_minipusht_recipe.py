@@ -241,3 +241,26 @@ def test_the_contenders_are_drawn_against_time(tmp_path):
     rows = [base | point, {"knob": knob, "setting": setting, "objective": "flow"} | point]
     recipe_figures.write_summary(rows, tmp_path)
     assert (tmp_path / "recipe_time.png").exists() and (tmp_path / "recipe.png").exists()
+
+
+def test_the_paper_preset_is_the_authors_recipe_and_flags_override_it():
+    from minipusht.__main__ import _train_config, build_parser
+    from minipusht.policies.chunk import PRESETS
+
+    args = build_parser().parse_args(["train", "--preset", "paper", "--steps", "7"])
+    config = _train_config(args)
+    assert {k: getattr(config, k) for k in PRESETS["paper"] if k != "steps"} == {
+        k: v for k, v in PRESETS["paper"].items() if k != "steps"
+    }
+    assert config.steps == 7  # the flag given beside the preset wins
+    net = ChunkPolicy.build_net(config)
+    assert sum(p.numel() for p in net.parameters()) > 20e6  # the authors' ~20M-parameter MLP
+    assert net.blocks[0].fc1.out_features == 4 * 512  # expansion 4
+    obs, x, t = torch.zeros(3, net.obs_dim), torch.zeros(3, 16, 2), torch.zeros(3)
+    torch.manual_seed(0)
+    net.train()
+    assert not torch.equal(net(obs, x, t), net(obs, x, t))  # dropout acts in training
+    net.eval()
+    assert torch.equal(net(obs, x, t), net(obs, x, t))  # and not at inference
+    with pytest.raises(ValueError, match="MLP options"):
+        ChunkPolicy.build_net(TrainConfig(arch="unet", dropout=0.1))

@@ -84,6 +84,9 @@ def stack_networks(nets: list[nn.Module]) -> nn.Module:
     the feature dimension). ``TypeError`` for a layer with parameters of another kind."""
     model = copy.deepcopy(nets[0])
     for name, module in nets[0].named_modules():
+        if isinstance(module, nn.Dropout) and module.p > 0:
+            raise TypeError(f"cannot stack {name}: dropout masks come from the global generator, "
+                            "not one per seed")  # fmt: skip
         if type(module) in STACKED:
             stacked = STACKED[type(module)]([net.get_submodule(name) for net in nets])
             parent, _, child = name.rpartition(".")

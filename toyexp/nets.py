@@ -66,18 +66,24 @@ class SinusoidalTime(nn.Module):
 
 
 class ResidualBlock(nn.Module):
-    """``h + FiLM(Linear(GELU(Linear(LayerNorm(h)))))``; FiLM is skipped when ``cond_dim=0``."""
+    """``h + FiLM(Linear(Dropout(GELU(Linear(LayerNorm(h))))))``; FiLM is skipped when
+    ``cond_dim=0``. The inner width is ``expansion * hidden`` (1 here by default; the authors'
+    Push-T MLP uses 4) and dropout acts in training only (0 by default: no layer at all)."""
 
-    def __init__(self, hidden: int, cond_dim: int) -> None:
+    def __init__(
+        self, hidden: int, cond_dim: int, expansion: int = 1, dropout: float = 0.0
+    ) -> None:
         super().__init__()
         self.norm = nn.LayerNorm(hidden)
-        self.fc1 = nn.Linear(hidden, hidden)
-        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc1 = nn.Linear(hidden, expansion * hidden)
+        self.fc2 = nn.Linear(expansion * hidden, hidden)
         self.act = nn.GELU(approximate="tanh")
+        self.drop = nn.Dropout(dropout) if dropout else None
         self.film = nn.Linear(cond_dim, 2 * hidden) if cond_dim else None
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
-        y = self.fc2(self.act(self.fc1(self.norm(h))))
+        y = self.act(self.fc1(self.norm(h)))
+        y = self.fc2(self.drop(y) if self.drop is not None else y)
         if self.film is not None:
             scale, shift = self.film(cond).chunk(2, dim=1)
             y = y * (1 + scale) + shift
@@ -95,6 +101,9 @@ class ConditionalMLP(nn.Module):
         cond: ``"film"`` (``[x, obs]`` at the input; observation and time modulate every
             block) or ``"concat"`` (``[x, obs, time embedding]`` at the input, no FiLM).
         time_dim: size of the sinusoidal time embedding.
+        expansion: inner width of each block as a multiple of ``hidden``.
+        dropout: dropout probability inside each block (training only; its masks come from
+            the global torch generator, seeded by the caller with ``torch.manual_seed``).
 
     Shapes: ``obs (B, obs_dim)``, ``x (B, *act_shape)``, ``t (B,)`` -> ``(B, *act_shape)``.
     """
@@ -108,6 +117,8 @@ class ConditionalMLP(nn.Module):
         depth: int = 3,
         cond: str = "film",
         time_dim: int = 32,
+        expansion: int = 1,
+        dropout: float = 0.0,
     ) -> None:
         super().__init__()
         if cond not in CONDITIONINGS:
@@ -125,7 +136,9 @@ class ConditionalMLP(nn.Module):
             self.obs_embed = None
             self.inp = nn.Linear(act_dim + obs_dim + time_dim, hidden)
             cond_dim = 0
-        self.blocks = nn.ModuleList(ResidualBlock(hidden, cond_dim) for _ in range(depth))
+        self.blocks = nn.ModuleList(
+            ResidualBlock(hidden, cond_dim, expansion, dropout) for _ in range(depth)
+        )
         self.out_norm = nn.LayerNorm(hidden)
         self.out = nn.Linear(hidden, act_dim)
         for module in self.modules():
@@ -199,6 +212,8 @@ class TemporalUNet(nn.Module):
         hidden: int = 32,
         depth: int = 2,
         time_dim: int = 32,
+        expansion: int = 1,
+        dropout: float = 0.0,
     ) -> None:
         super().__init__()
         if isinstance(act_shape, int) or len(act_shape) != 2:

@@ -50,7 +50,24 @@ ADDED_FIELDS = {
     "grad_clip": None,
     "time_sampling": "uniform",
     "precision": "fp32",
+    "expansion": 1,
+    "dropout": 0.0,
 }
+
+# ``python -m minipusht train --preset paper``: the authors' Push-T recipe (their public code's
+# optimisation, MLP network and Push-T task configs), for users with a GPU: 21.3M parameters,
+# 300k steps of batch 1024, about 40 hours on this project's 2 CPU cores. The decay after the
+# warm-up is taken as cosine. Their data are 206 human demonstrations; ours are the scripted
+# expert's. Fields not named keep TrainConfig's defaults; flags given beside the preset win.
+PRESETS = {
+    "paper": {
+        "arch": "mlp", "hidden": 512, "depth": 8, "expansion": 4, "dropout": 0.1,
+        "cond": "film", "obs": "state", "action_frame": "absolute", "n_obs": 2,
+        "horizon": 16, "batch_size": 1024, "steps": 300_000, "lr": 1e-4,
+        "weight_decay": 1e-5, "warmup": 0.2, "lr_schedule": "cosine", "ema": 0.995,
+        "ema_warmup": False, "grad_clip": 10.0,
+    },
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -88,6 +105,8 @@ class TrainConfig:
     grad_clip: float | None = None
     time_sampling: str = "uniform"
     precision: str = "fp32"  # or "bf16": bfloat16 autocast in training (toyexp.train.fit)
+    expansion: int = 1  # the MLP block's inner width over hidden (the authors' MLP: 4)
+    dropout: float = 0.0  # inside each MLP block, training only (the authors' MLP: 0.1)
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
@@ -281,12 +300,15 @@ class ChunkPolicy:
         obs_dim += getattr(objectives.get(config.objective), "OBS_EXTRA", 0)
         act_shape = (config.horizon, 2)
         if config.arch == "unet":
+            if config.expansion != 1 or config.dropout:
+                raise ValueError("expansion and dropout are MLP options (arch mlp)")
             return TemporalUNet(obs_dim, act_shape, hidden=config.hidden, depth=config.depth)
         if config.arch != "mlp":
             raise ValueError(f"unknown arch {config.arch!r}; valid: {', '.join(ARCHS)}")
         return ConditionalMLP(
-            obs_dim, act_shape, hidden=config.hidden, depth=config.depth, cond=config.cond
-        )
+            obs_dim, act_shape, hidden=config.hidden, depth=config.depth, cond=config.cond,
+            expansion=config.expansion, dropout=config.dropout,
+        )  # fmt: skip
 
     def encode_obs(self, obs_features: np.ndarray) -> torch.Tensor:
         """(B, n_obs, D) raw features -> (B, n_obs * D) normalised float32 tensor."""
