@@ -45,10 +45,18 @@ def _expert(args: argparse.Namespace) -> None:
 
 
 def _threads(args: argparse.Namespace) -> None:
+    """``--threads`` for this process; ``--device`` for every training here and in the worker
+    processes this command starts (``$TRAINING_DEVICE``, read by ``training.train``)."""
+    import os
+
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    if getattr(args, "device", None):
+        from minipusht.policies.training import DEVICE_VARIABLE, training_device
+
+        os.environ[DEVICE_VARIABLE] = str(training_device(args.device))
 
 
 def _train_config(args: argparse.Namespace):
@@ -230,6 +238,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
     p.add_argument("--threads", type=int, default=None, help="torch threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--device",
+        default=None,
+        help="where policies train: cpu (default) or cuda where available; evaluation stays on "
+        "the CPU",
+    )
 
 
 def _add_study(sub, name: str) -> None:

@@ -181,6 +181,10 @@ def test_shipped_checkpoints_load_and_act():
         (["train", "--objective", "mip", "--variant", "x"], "mip has no variant 'x'"),
         (["train", "--objective", "nope"], "invalid choice"),
         (["collect", "--style", "lazy"], "invalid choice"),
+        (
+            ["train", "--device", "tpu", "--steps", "1"],
+            "device 'tpu' is not available here; valid: cpu",
+        ),
     ],
 )
 def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys):
@@ -191,3 +195,12 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert message in err[-1], err
+
+
+def test_the_training_device_comes_from_the_argument_then_the_environment(monkeypatch):
+    monkeypatch.delenv(training.DEVICE_VARIABLE, raising=False)
+    assert training.training_device().type == "cpu"
+    monkeypatch.setenv(training.DEVICE_VARIABLE, "tpu")
+    with pytest.raises(ValueError, match="device 'tpu' is not available here"):
+        training.training_device()
+    assert training.training_device("cpu").type == "cpu"  # the argument wins

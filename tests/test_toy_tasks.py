@@ -310,6 +310,7 @@ def test_cli_steps_sweep_writes_the_sweep_figure(tmp_path):
         (["--cond", "attention"], "invalid choice"),
         (["--seeds", "-1"], "must be >= 0"),
         (["--steps", "0"], "must be >= 1"),
+        (["--device", "tpu"], "device 'tpu' is not available here; valid: cpu"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line_error(argv, message, capsys):

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import records, sweep, tasks
+from . import records, sweep, tasks, train
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -167,7 +167,17 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="directory for CSV and PNG files (default: outputs/toyexp)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--device",
+        default=None,
+        help="where the networks train and sample: cpu (default) or cuda where available",
+    )
     args = parser.parse_args(argv)
+    if args.device is not None:
+        try:
+            args.device = str(train.training_device(args.device))
+        except ValueError as error:
+            parser.error(str(error))
     if args.task is None:
         args.task = list(FULL_TASKS) if args.full else ["all"]
         args.task = list(SHORTCUT_TASKS) if args.shortcuts else args.task
@@ -332,6 +342,8 @@ def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]
 def main(argv=None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
+    if args.device is not None:  # read by every training process (toyexp.train.training_device)
+        os.environ[train.DEVICE_VARIABLE] = args.device
     start = time.perf_counter()
     jobs = make_jobs(
         args.task,

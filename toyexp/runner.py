@@ -203,13 +203,14 @@ def predict(spec: Spec, net, data: tasks.Data, n_draws: int, generator) -> tuple
     """``(pred (M, *act_shape), std or None)`` of one read-out on the evaluation points."""
     module = objectives.get(spec.name)
     kwargs = {"nfe": spec.nfe, "generator": generator, **spec.hparams}
-    obs, shape = data.eval_obs, data.act_shape
+    device = next(net.parameters()).device
+    obs, shape = data.eval_obs.to(device), data.act_shape
     if spec.noise != "mean":
-        return module.sample(net, obs, shape, noise=spec.noise, **kwargs), None
+        return module.sample(net, obs, shape, noise=spec.noise, **kwargs).cpu(), None
     # The mean over z, with the spread: n_draws Gaussian samples per point in one batch.
     draws = module.sample(net, obs.repeat(n_draws, 1), shape, noise="gaussian", **kwargs)
     draws = draws.view(n_draws, *obs.shape[:1], *shape)
-    return draws.mean(dim=0), draws.std(dim=0)
+    return draws.mean(dim=0).cpu(), draws.std(dim=0).cpu()
 
 
 def _train(job: Job, name: str, hparams: dict) -> tuple:
@@ -217,6 +218,7 @@ def _train(job: Job, name: str, hparams: dict) -> tuple:
     config = job.resolved_config()
     data = task_data(job.task, job.config)
     objective = objectives.get(name)
+    device = train.training_device()  # $TRAINING_DEVICE (--device), else the CPU
     torch.manual_seed(job.seed)
     net = nets.ConditionalMLP(
         data.train_obs.shape[1] + getattr(objective, "OBS_EXTRA", 0),
@@ -224,13 +226,13 @@ def _train(job: Job, name: str, hparams: dict) -> tuple:
         hidden=config.hidden,
         depth=config.depth,
         cond=job.cond,
-    )
+    ).to(device)
     start = time.perf_counter()
     history = train.fit(
         objective,
         net,
-        data.train_obs,
-        data.train_act,
+        data.train_obs.to(device),
+        data.train_act.to(device),
         steps=config.steps,
         batch_size=config.batch_size,
         lr=config.lr,
@@ -291,7 +293,7 @@ def run_job(job: Job) -> dict:
     rows, preds = [], {}
     for spec in job.specs:
         start = time.perf_counter()
-        generator = torch.Generator().manual_seed(10_000 + job.seed)
+        generator = torch.Generator(next(net.parameters()).device).manual_seed(10_000 + job.seed)
         pred, std = predict(spec, net, data, config.n_draws, generator)
         metrics = module.evaluate(pred, data, std=std)
         rows.append(

@@ -29,6 +29,25 @@ from tqdm.auto import tqdm
 from . import objectives
 
 LR_SCHEDULES = ("constant", "cosine", "linear")
+# Where the training commands train when not told: ``$TRAINING_DEVICE`` (set by their
+# ``--device``, and so inherited by the worker processes they start), else the CPU.
+DEVICE_VARIABLE = "TRAINING_DEVICE"
+
+
+def training_device(device: str | None = None) -> torch.device:
+    """``device``, else ``$TRAINING_DEVICE``, else cpu; ``ValueError`` naming the devices this
+    machine has when the one asked for is not available."""
+    import os
+
+    name = device or os.environ.get(DEVICE_VARIABLE) or "cpu"
+    available = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    mps = getattr(torch.backends, "mps", None)
+    available += ["mps"] if mps is not None and mps.is_available() else []
+    if name.split(":")[0] not in available:
+        raise ValueError(f"device {name!r} is not available here; valid: {', '.join(available)}")
+    return torch.device(name)
+
+
 PRECISIONS = ("fp32", "bf16")
 
 

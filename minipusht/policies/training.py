@@ -33,7 +33,7 @@ from minipusht.policies.chunk import (
     make_samples,
 )
 from toyexp import objectives
-from toyexp.train import fit
+from toyexp.train import DEVICE_VARIABLE, fit, training_device  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
@@ -123,6 +123,7 @@ def train(
     retrain: bool = False,
     curve: Callable[[ChunkPolicy, dict], dict] | None = None,
     curve_points: int = 0,
+    device: str | None = None,
 ) -> tuple[ChunkPolicy, dict]:
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
 
@@ -138,6 +139,9 @@ def train(
     the ``train`` of the same config with the teacher's objective, same data and seed (the
     shipped P1 flow for the default config), frozen; its ``train_seconds`` is end to end, the
     teacher's training time (also stored as ``teacher_seconds``) plus its own.
+    ``device`` (default ``toyexp.train.training_device()``: cpu unless ``$TRAINING_DEVICE`` says
+    otherwise) is where the network trains; the checkpoint and the returned policy are on the
+    CPU, as are evaluation and inference.
     Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
     (and ``curve`` when measured).
     """
@@ -155,22 +159,28 @@ def train(
     teacher_name = getattr(objectives.get(config.objective), "TEACHER", None)
     if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
         teacher_config = replace(config, objective=teacher_name, variant=None)
-        teacher, teacher_meta = train(teacher_config, dataset, seed, progress=progress)
-        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False)}
+        teacher, teacher_meta = train(
+            teacher_config, dataset, seed, progress=progress, device=device
+        )
+        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False).to(training_device(device))}
         teacher_seconds = float(teacher_meta["train_seconds"])
     obs, act = make_samples(ds.episodes(config.labels), config)
     obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
+    on = training_device(device)
     obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
     act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
+    obs_t, act_t = obs_t.to(on), act_t.to(on)
     torch.manual_seed(seed)
-    net = ChunkPolicy.build_net(config)
+    net = ChunkPolicy.build_net(config).to(on)
     points, paused = [], 0.0
     start = time.perf_counter()
 
     def measure(step: int, model: torch.nn.Module) -> None:
         nonlocal paused
         pause = time.perf_counter()
-        snapshot = ChunkPolicy.from_state(ChunkPolicy(config, model, obs_norm, act_norm).state())
+        state = ChunkPolicy(config, model, obs_norm, act_norm).state()
+        state["weights"] = {k: v.cpu() for k, v in state["weights"].items()}
+        snapshot = ChunkPolicy.from_state(state)
         row = {"step": step, "train_seconds": round(pause - start - paused, 1)}
         points.append(row | curve(snapshot, row))
         paused += time.perf_counter() - pause
@@ -190,7 +200,7 @@ def train(
         **teacher_kwargs,
     )
     seconds = time.perf_counter() - start - paused + teacher_seconds
-    policy = ChunkPolicy(config, net, obs_norm, act_norm)
+    policy = ChunkPolicy(config, net.cpu(), obs_norm, act_norm)
     key = cache_key(config, ds.sha256, seed)
     path = CACHE_DIR / checkpoint_name(config, key)
     path.parent.mkdir(parents=True, exist_ok=True)
