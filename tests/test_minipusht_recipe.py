@@ -105,16 +105,21 @@ def test_load_policy_and_evaluate_public_api(tiny_demos):
 
 
 def test_load_policy_finds_every_shipped_checkpoint():
+    from minipusht.policies import zoo
+
     paths = sorted(training.SHIPPED_DIR.glob("*.pt"))
     assert paths, "no shipped checkpoints"
-    sha = data.load(training.DEFAULT_DATA).sha256
+    shipped_data = [training.DEFAULT_DATA, *zoo.QUALITY_DATA.values()]
+    by_sha = {data.load(name).sha256: name for name in shipped_data}
     defaults = asdict(TrainConfig())
     for path in paths:
         policy, meta = training.load_checkpoint(path)
-        assert meta["dataset_sha256"] == sha, path.name
+        assert meta["dataset_sha256"] in by_sha, f"{path.name}: trained on data that is not shipped"
         config = asdict(policy.config)
         overrides = {k: v for k, v in config.items() if v != defaults[k] and k != "objective"}
-        found = minipusht.load_policy(policy.config.objective, meta["seed"], **overrides)
+        dataset = by_sha[meta["dataset_sha256"]]
+        found = minipusht.load_policy(policy.config.objective, meta["seed"], dataset=dataset,
+                                      **overrides)  # fmt: skip
         for a, b in zip(found.net.parameters(), policy.net.parameters(), strict=True):
             torch.testing.assert_close(a, b)
 
