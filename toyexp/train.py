@@ -12,6 +12,10 @@ weight decay (AdamW's), gradient-norm clipping, an exponential moving average (E
 weights with an optional warm-up, and a ``callback`` that sees the weights being trained (the
 averaged ones under EMA) every ``callback_every`` steps, for learning curves.
 
+``fit_seeds`` trains K networks of one shape, one per seed, as one batched model
+(``toyexp.batched``): each ends where its own ``fit`` would, up to float rounding.
+``python -m toyexp.bench --batching`` measures what that, and Adam's ``fused`` update, buy.
+
 ``precision="bf16"`` runs each loss (forward, and so the backward) under bfloat16 autocast:
 matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision). On CPUs with
 bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is ~2.5x faster; the
