@@ -129,10 +129,11 @@ CLAIMS = [
     ),
     Claim(
         "C4", "L1 helps regression; the ordering holds under L1 and L2",
-        "3 seeds, success L1 vs L2: regression 0.18 vs 0.18, MIP 0.37 vs 0.21, flow 0.01 vs "
-        "0.00.",
-        ("python -m minipusht loss --seeds 0 1 2",),
-        f"**partly**: L1 helps MIP, not regression ({STALE})", ("minipusht/results/loss.csv",),
+        "3 seeds, score L1 vs L2: regression 0.974 vs 0.899 (+0.075 [+0.003, +0.147]), flow "
+        "0.981 vs 0.963, MIP 0.993 vs 0.972; under L1 flow and MIP are level with regression.",
+        ("python -m minipusht loss --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: L1 helps regression most; under L1 the ordering is gone",
+        ("minipusht/results/loss.csv",),
         f"{PUSHT}#c4-l1-against-l2-loss",
     ),
     Claim(

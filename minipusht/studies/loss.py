@@ -16,7 +16,10 @@ from minipusht.studies import common
 
 CLAIMS = ("C4",)
 SUMMARY = "L1 vs L2"
-PAPER = {}  # qualitative: L1 helps regression; the ordering holds under both norms
+# Qualitative in the main text (L1 helps regression on most architecture/task pairs; the
+# ordering holds under both norms). The one pair the claim quotes is its exception: Chi's U-Net
+# on Tool-Hang, regression success averaged over the last 5 checkpoints, L1 0.55 vs L2 0.59.
+PAPER = {"regression L1": 0.55, "regression L2": 0.59}
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -43,7 +46,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             d | {"comparison": f"- regression {n}"} for d in _paired(mine, f"regression {n}")
         ]
     report.write_csv(out_dir / "loss_paired.csv", paired)
-    common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss")
+    common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss",
+                        PAPER, "paper, Tool-Hang U-Net regression (its exception)")  # fmt: skip
     return rows
 
 
