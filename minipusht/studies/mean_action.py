@@ -50,9 +50,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         s["paper_score"] = PAPER[s["noise"]]
     report.write_csv(out_dir / "mean_action_runs.csv", rows)
     report.write_csv(out_dir / "mean_action.csv", summary)
-    paired = [d for value in ("score", "success")
-              for d in report.paired_differences(rows, "gaussian", value, by="noise")]  # fmt: skip
-    report.write_csv(out_dir / "mean_action_paired.csv", paired)
+    common.write_paired(rows, "gaussian", "noise", out_dir / "mean_action_paired.csv")
     fig, axes = report.figure(1, 2, figsize=(8, 3.2), sharey=True)
     for ax, value in zip(axes, ("success", "score"), strict=True):
         report.bars(ax, list(NOISE_MODES), summary, value, rows, "noise")

@@ -63,9 +63,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     for s in summary:
         s["paper_tool_hang_success"] = PAPER.get(s["label"], "")
     report.write_csv(out_dir / "shortcuts.csv", summary)
-    paired = [d for value in ("score", "success")
-              for d in report.paired_differences(rows, "mip", value, by="label")]  # fmt: skip
-    report.write_csv(out_dir / "shortcuts_paired.csv", paired)
+    common.write_paired(rows, "mip", "label", out_dir / "shortcuts_paired.csv")
     figure(summary, rows, out_dir / "shortcuts.png")
     return rows
 
