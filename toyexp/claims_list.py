@@ -83,9 +83,11 @@ CLAIMS = [
     Claim(
         "M2", "the flow-over-regression gap persists on a z = 0 relabelling (0.78 vs 0.58 -> "
         "0.72 vs 0.64)",
-        "No relabelling possible then: 0 of 200 flow rollouts succeeded. Analogue, multimodal "
-        "vs deterministic expert data: no flow-over-regression gap on either.",
-        ("python -m minipusht deterministic",), f"**not testable** ({STALE})",
+        "z = 0 flows relabel 200 demos (59-80% of rollouts succeed), 3 seeds, score: flow - "
+        "regression +0.080 [+0.060, +0.099] on the expert's data, +0.051 [-0.004, +0.107] on "
+        "the relabelled; every policy loses on the relabelled data.",
+        ("python -m minipusht deterministic --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: the gap shrinks as in the paper and is no longer distinguishable from 0",
         ("minipusht/results/deterministic.csv",),
         f"{PUSHT}#m2-a-deterministic-relabelling-deterministic",
     ),
