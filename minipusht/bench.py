@@ -137,6 +137,22 @@ def _timed(fn) -> float:
     return time.perf_counter() - start
 
 
+def _random_run(config) -> tuple:
+    """(obs, act, net, fit keyword arguments) for timing ``config``'s training: 20k rows of
+    random data of the Push-T shapes and a freshly initialised network (seeded)."""
+    import torch
+
+    from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy
+
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
+    act = torch.randn(20_000, config.horizon, 2, generator=gen)
+    torch.manual_seed(0)
+    net = ChunkPolicy.build_net(config)
+    kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+    return obs, act, net, kw
+
+
 def training_roofline(steps: int = 200) -> list[dict]:
     """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP: the 128 x 3 MLP of
     the default before the recipe search, the search's best MLP (256 x 4) and the default
@@ -144,9 +160,7 @@ def training_roofline(steps: int = 200) -> list[dict]:
     of the Push-T shapes; one thread)."""
     from dataclasses import replace
 
-    import torch
-
-    from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy, TrainConfig
+    from minipusht.policies.chunk import TrainConfig
     from minipusht.policies.training import flop_per_step
     from toyexp.train import fit
 
@@ -160,12 +174,7 @@ def training_roofline(steps: int = 200) -> list[dict]:
             {"arch": "unet", "hidden": 16, "depth": 2, "precision": "bf16"},
         ):
             config = replace(TrainConfig(objective=objective), **changes)
-            gen = torch.Generator().manual_seed(0)
-            obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
-            act = torch.randn(20_000, config.horizon, 2, generator=gen)
-            torch.manual_seed(0)
-            net = ChunkPolicy.build_net(config)
-            kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+            obs, act, net, kw = _random_run(config)
             kw["precision"] = config.precision
             fit(objective, net, obs, act, steps=20, **kw)  # warm-up
             seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
@@ -187,21 +196,14 @@ def shortcut_costs(steps: int = 200) -> list[dict]:
     training, as a multiple of MIP's."""
     from dataclasses import replace
 
-    import torch
-
-    from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy, TrainConfig
+    from minipusht.policies.chunk import ChunkPolicy, TrainConfig
     from toyexp import objectives
     from toyexp.train import fit
 
     per_run, full = {}, TrainConfig().steps
     for objective in ("mip", "flow", "ctm", "lmd", "meanflow"):
         config = TrainConfig(objective=objective)
-        gen = torch.Generator().manual_seed(0)
-        obs = torch.randn(20_000, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
-        act = torch.randn(20_000, config.horizon, 2, generator=gen)
-        torch.manual_seed(0)
-        net = ChunkPolicy.build_net(config)
-        kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
+        obs, act, net, kw = _random_run(config)
         teacher = getattr(objectives.get(objective), "TEACHER", None)
         if teacher is not None:  # an untrained flow costs what a trained one does
             flow = ChunkPolicy.build_net(replace(config, objective=teacher))

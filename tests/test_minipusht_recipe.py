@@ -37,15 +37,6 @@ RECIPE_CONFIG = TrainConfig(
 )
 
 
-@pytest.fixture
-def tiny_demos(tmp_path, monkeypatch):
-    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
-    path = tmp_path / "demos.npz"
-    data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
-    return path
-
-
 def test_recipe_config_round_trips_through_the_checkpoint_cache(tiny_demos, monkeypatch):
     calls, laws = [], []
     flow = objectives.get("flow")

@@ -15,15 +15,6 @@ from minipusht.studies import shortcuts
 TINY = TrainConfig(objective="ctm", hidden=8, depth=1, steps=6, batch_size=32, ema=None)
 
 
-@pytest.fixture
-def tiny_demos(tmp_path, monkeypatch):
-    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
-    path = tmp_path / "demos.npz"
-    data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
-    return str(path)
-
-
 @pytest.mark.parametrize("objective", ["ctm", "lmd"])
 def test_a_distilled_policy_trains_its_teacher_first_and_counts_its_time(objective, tiny_demos):
     torch.set_num_threads(1)
@@ -54,7 +45,8 @@ def test_meanflow_needs_no_teacher(tiny_demos):
 
 def test_shortcuts_study_writes_its_table_pairs_and_figure(tiny_demos, tmp_path, monkeypatch):
     torch.set_num_threads(1)
-    tiny = {o: zoo.Entry(replace(TINY, objective=o), tiny_demos, 0) for o in shortcuts.OBJECTIVES}
+    demos = str(tiny_demos)
+    tiny = {o: zoo.Entry(replace(TINY, objective=o), demos, 0) for o in shortcuts.OBJECTIVES}
     monkeypatch.setattr(
         shortcuts, "needs", lambda seed: [replace(e, seed=seed) for e in tiny.values()]
     )
