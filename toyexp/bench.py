@@ -12,10 +12,12 @@ on it; the command prints the 1-minute load average next to them for that reason
     python -m toyexp.bench --batching           # the optimiser and seed-batching options
 
 ``--batching`` times instead, in one run, what the trainer offers for small networks: Adam's
-``foreach`` against its ``fused`` update, and 3 seeds trained one after the other against 3
-seeds trained as one batched model (``train.fit_seeds``), for the default toy network (64 wide,
-batch 50) and the ``--full`` one (256 wide), regression and MIP. Each figure is the best of 3
-repeats; the ratios are to one seed with ``foreach`` (today's ``fit``) timed in the same run.
+``foreach`` against its ``fused`` update, ``torch.compile`` of the network (C++ code generated
+for this CPU; its first call, which compiles, is timed apart), and 3 seeds trained one after the
+other against 3 seeds trained as one batched model (``train.fit_seeds``), for the default toy
+network (64 wide, batch 50) and the ``--full`` one (256 wide), regression and MIP. Each figure is
+the best of 3 repeats; the ratios are to one seed with ``foreach`` (today's ``fit``) timed in the
+same run.
 """
 
 import argparse
@@ -40,9 +42,11 @@ def _best(fn, repeats: int = 3) -> float:
 
 
 def batching(steps: int = 300) -> list[dict]:
-    """Seconds for ``steps`` steps of: one seed (foreach, fused), 3 seeds one after the other
-    (fused) and 3 seeds batched (foreach, fused); one thread, random data of the sin task's
-    shapes (1 -> 1), the default and the ``--full`` width."""
+    """Seconds for ``steps`` steps of: one seed (foreach, fused, and ``torch.compile`` of the
+    network with the fused update: its first call, which compiles, and later calls, which reuse
+    the compiled graphs), 3 seeds one after the other (fused) and 3 seeds batched (foreach,
+    fused); one thread, random data of the sin task's shapes (1 -> 1), the default and the
+    ``--full`` width."""
     seeds, out = [0, 1, 2], []
     gen = torch.Generator().manual_seed(0)
     data = [(torch.randn(200, 1, generator=gen), torch.randn(200, 1, generator=gen)) for _ in seeds]
@@ -66,10 +70,19 @@ def batching(steps: int = 300) -> list[dict]:
                 train.fit_seeds(name, [build(s) for s in seeds], [d[0] for d in data],
                                 [d[1] for d in data], seeds=seeds, fused=fused, **kw)  # fmt: skip
 
+            def compiled(name=name, build=build, kw=kw):
+                train.fit(name, torch.compile(build(0)), *data[0], seed=0, fused=True, **kw)
+
+            torch._dynamo.reset()  # the first call compiles; later networks reuse its graphs
+            start = time.perf_counter()
+            compiled()
+            first_call = time.perf_counter() - start
             out.append({
                 "network": f"{name} {hidden}x3, batch 50",
                 "one seed, foreach": _best(lambda: one(False)),  # noqa: B023
                 "one seed, fused": _best(lambda: one(True)),  # noqa: B023
+                "one seed, compiled + fused": _best(compiled),
+                "compiled, first call": first_call,
                 "3 seeds in turn, fused": _best(sequential),
                 "3 seeds batched, foreach": _best(lambda: together(False)),  # noqa: B023
                 "3 seeds batched, fused": _best(lambda: together(True)),  # noqa: B023
