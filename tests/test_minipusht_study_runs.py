@@ -10,7 +10,7 @@ import torch
 
 from minipusht import data
 from minipusht.policies import training, zoo
-from minipusht.studies import deterministic, loss, precision, quality, variants
+from minipusht.studies import chunk, deterministic, loss, precision, quality, variants
 
 TINY = {"hidden": 8, "depth": 1, "steps": 4, "batch_size": 32, "ema": None}
 
@@ -63,6 +63,24 @@ def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):
     assert set(norm) == {(f"{o} L1", f"{o} L2") for o in zoo.CORE}
     under_l1 = {p["label"] for p in paired if p["comparison"] == "- regression L1"}
     assert under_l1 == {"flow L1", "mip L1"}
+
+
+def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monkeypatch):
+    tiny_entry = zoo.entry
+    # 16 channels: group norm needs more than one value per group on a single-action chunk
+    monkeypatch.setattr(zoo, "entry", lambda *a, **kw: tiny_entry(*a, **kw, hidden=16))
+    chunk.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    summary = read(tmp_path / "chunk.csv")
+    assert {(s["method"], s["horizon"]) for s in summary} == {
+        (m, str(h)) for m in zoo.CORE for h in zoo.HORIZONS
+    }
+    paired = read(tmp_path / "chunk_paired.csv")
+    comparisons = {p["comparison"] for p in paired}
+    assert comparisons == {
+        "minus chunk 16", "minus regression", "chunk length spread minus objective spread"
+    }  # fmt: skip
+    assert all(p["pairs"] == "2" for p in paired)
+    assert (tmp_path / "chunk.png").exists()
 
 
 def test_precision_pairs_with_mip_at_each_threshold(tiny_zoo, tmp_path):

@@ -2,14 +2,18 @@
 chunks of 1, 8, 16 and 32 actions (``zoo.HORIZONS``), executing half of each.
 
     python -m minipusht chunk
-    python -m minipusht chunk --out minipusht/results   # the committed results (seed 0)
+    python -m minipusht chunk --seeds 0 1 2 --out minipusht/results   # the committed results
 
 Each policy keeps the P1 defaults but for its chunk length (and, for a single action, the
-U-Net's levels: ``levels``), on the P1 evaluation states.
+U-Net's levels: ``levels``), on the P1 evaluation states. ``chunk_paired.csv`` (``paired``)
+holds, paired by seed: each chunk length minus the default 16 per objective, flow and MIP minus
+regression per chunk length, and the claim itself, the spread over chunk lengths minus the spread
+over objectives.
 """
 
 from __future__ import annotations
 
+from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.chunk import TrainConfig
 from minipusht.studies import common
@@ -38,5 +42,49 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("chunk", rows, out_dir, ("method", "horizon"))
+    report.write_csv(out_dir / "chunk_paired.csv", paired(rows))
     common.horizon_lines(summary, out_dir / "chunk.png", "chunk length", zoo.CORE)
     return rows
+
+
+def spreads(rows: list[dict], value: str = "score") -> list[dict]:
+    """Per seed, the claim's two effect sizes: the spread over chunk lengths (max - min of
+    ``value`` over the horizons, averaged over objectives) and the spread over objectives (max -
+    min over objectives, averaged over horizons), as rows ``{"measure", "seed", value}``."""
+    out = []
+    for seed in dict.fromkeys(r["seed"] for r in rows):
+        v = {(r["method"], r["horizon"]): float(r[value]) for r in rows if r["seed"] == seed}
+        methods = list(dict.fromkeys(m for m, _ in v))
+        horizons = list(dict.fromkeys(h for _, h in v))
+
+        def spread(values: list[float]) -> float:
+            return max(values) - min(values)
+
+        over_h = [spread([v[m, h] for h in horizons]) for m in methods]
+        over_m = [spread([v[m, h] for m in methods]) for h in horizons]
+        for measure, spread_values in (("chunk length", over_h), ("objective", over_m)):
+            out.append({"measure": f"spread over {measure}", "seed": seed,
+                        value: sum(spread_values) / len(spread_values)})  # fmt: skip
+    return out
+
+
+def paired(rows: list[dict], default: int = 16) -> list[dict]:
+    """Paired by seed, score and success: each horizon minus ``default`` per objective, flow and
+    MIP minus regression per horizon, and the spread over chunk lengths minus the spread over
+    objectives (``spreads``: "better" means the chunk length matters more)."""
+    rows = [r | {"horizon": str(r["horizon"])} for r in rows]
+    out = []
+    for value in ("score", "success"):
+        for m in dict.fromkeys(r["method"] for r in rows):
+            mine = [r for r in rows if r["method"] == m]
+            diffs = report.paired_differences(mine, str(default), value, by="horizon")
+            out += [d | {"comparison": f"minus chunk {default}", "method": m} for d in diffs]
+        for h in dict.fromkeys(r["horizon"] for r in rows):
+            mine = [r for r in rows if r["horizon"] == h]
+            diffs = report.paired_differences(mine, "regression", value, by="method")
+            out += [d | {"comparison": "minus regression", "horizon": h} for d in diffs]
+        claim = report.paired_differences(
+            spreads(rows, value), "spread over objective", value, by="measure"
+        )
+        out += [d | {"comparison": "chunk length spread minus objective spread"} for d in claim]
+    return out
