@@ -69,15 +69,18 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
 
 
 def figure(summary: list[dict], rows: list[dict], path) -> None:
-    """Success, score and end-to-end training minutes per policy (teacher part hatched); the
-    paper's Tool-Hang averages as hollow markers on the success panel."""
+    """Score (the paper's metric), success and end-to-end training minutes per policy (the
+    teacher's part hatched), mean ± std over seeds with one dot per seed; the paper's Tool-Hang
+    success averages as hollow markers on the success panel (another task: a reference only)."""
     labels = [s["label"] for s in summary]
     several = len(rows) > len(summary)
+    titles = {"score": "score (mean max coverage / 0.95)", "success": "success (coverage > 0.95)",
+              "train_minutes": "training minutes, end to end"}  # fmt: skip
     fig, axes = report.figure(1, 3, figsize=(12, 3.6))
-    for ax, value in zip(axes, ("success", "score", "train_minutes"), strict=True):
+    for ax, (value, title) in zip(axes, titles.items(), strict=True):
         report.bars(ax, labels, summary, value, rows if several else None, "label")
-        ax.set_title(value.replace("_", " ") + (" (end to end)" if value[0] == "t" else ""),
-                     fontsize=9)  # fmt: skip
+        ax.set_title(title, fontsize=9)
+    axes[0].set_ylabel("mean ± std over seeds" if several else "one seed")
     for ax in axes[:2]:
         ax.set_ylim(0, 1.05)
     teacher = [
@@ -89,7 +92,7 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
                 label="teacher flow's part")  # fmt: skip
     axes[2].legend(fontsize=7)
     marks = [(i, PAPER_TOOL_HANG[lab][1]) for i, lab in enumerate(labels) if lab in PAPER_TOOL_HANG]
-    axes[0].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
-                 label="paper (Tool-Hang, average)")  # fmt: skip
-    axes[0].legend(fontsize=7, loc="lower right")
+    axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
+                 label="paper (Tool-Hang, average of last 5)")  # fmt: skip
+    axes[1].legend(fontsize=7, loc="upper center")
     report.save(fig, path)
