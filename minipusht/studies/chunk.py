@@ -47,6 +47,10 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     return rows
 
 
+def spread(values: list[float]) -> float:
+    return max(values) - min(values)
+
+
 def spreads(rows: list[dict], value: str = "score") -> list[dict]:
     """Per seed, the claim's two effect sizes: the spread over chunk lengths (max - min of
     ``value`` over the horizons, averaged over objectives) and the spread over objectives (max -
@@ -56,10 +60,6 @@ def spreads(rows: list[dict], value: str = "score") -> list[dict]:
         v = {(r["method"], r["horizon"]): float(r[value]) for r in rows if r["seed"] == seed}
         methods = list(dict.fromkeys(m for m, _ in v))
         horizons = list(dict.fromkeys(h for _, h in v))
-
-        def spread(values: list[float]) -> float:
-            return max(values) - min(values)
-
         over_h = [spread([v[m, h] for h in horizons]) for m in methods]
         over_m = [spread([v[m, h] for m in methods]) for h in horizons]
         for measure, spread_values in (("chunk length", over_h), ("objective", over_m)):
