@@ -52,8 +52,12 @@ def test_variants_pairs_every_policy_with_mip(tiny_zoo, tmp_path):
     assert {"score_mean", "success_mean", "paper_tool_hang_success"} <= set(summary[0])
     assert {s["label"]: s["paper_tool_hang_success"] for s in summary}["mip_dagger"] == "0.64"
     paired = read(tmp_path / "variants_paired.csv")
-    assert {p["label"] for p in paired} == set(labels) - {"mip"}
-    assert all(p["baseline"] == "mip" and p["pairs"] == "2" for p in paired)
+    against = {b: {p["label"] for p in paired if p["baseline"] == b} for b, _ in variants.BASELINES}
+    assert against["mip"] == set(labels) - {"mip"}, "C1: every policy against MIP"
+    assert against["regression"] == set(labels) - {"regression"}, "C1: and against regression"
+    assert against["mip_dagger"] == {"mip_dagger_obs"}, "C3: the Obs variant against its own"
+    assert all(p["pairs"] == "2" for p in paired)
+    assert {p["value"] for p in paired} == {"score", "success"}
 
 
 def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):

@@ -42,21 +42,37 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         paired += [d | {"threshold": t} for value in ("success", "score")
                    for d in report.paired_differences(mine, "mip", value, by="method")]  # fmt: skip
     report.write_csv(out_dir / "precision_paired.csv", paired)
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    fig, ax = report.figure(figsize=(max(8, 0.9 * len(methods) + 3), 3.6))
-    width = 0.8 / len(THRESHOLDS)
-    for k, t in enumerate(THRESHOLDS):
-        mine = [s for s in summary if s["threshold"] == t]
-        ax.bar(
-            np.arange(len(mine)) + (k - 0.5) * width,
-            [s["success_mean"] for s in mine],
-            width,
-            yerr=[s["success_std"] for s in mine],
-            capsize=2,
-            label=f"coverage > {t}",
-        )
-    ax.set_xticks(np.arange(len(methods)), [m.replace("_", "\n") for m in methods], fontsize=7)
-    ax.set_title("success at the standard and a high-precision threshold", fontsize=9)
-    ax.legend(fontsize=7)
-    report.save(fig, out_dir / "precision.png")
+    figure(summary, rows, out_dir / "precision.png")
     return rows
+
+
+def figure(summary: list[dict], rows: list[dict], path) -> None:
+    """Score and success per policy, the thresholds of ``THRESHOLDS`` side by side (mean ± std
+    over seeds, one dot per seed); the paper's Tool-Hang success (another task, the precise one
+    this study stands in for) as hollow red circles on the success panel."""
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    x = np.arange(len(methods))
+    width = 0.8 / len(THRESHOLDS)
+    fig, axes = report.figure(1, 2, figsize=(max(10, 1.1 * len(methods) + 3), 3.8))
+    for ax, value in zip(axes, ("score", "success"), strict=True):
+        for k, t in enumerate(THRESHOLDS):
+            at = x + (k - (len(THRESHOLDS) - 1) / 2) * width
+            mine = {s["method"]: s for s in summary if float(s["threshold"]) == t}
+            means = [mine[m][f"{value}_mean"] for m in methods]
+            stds = [mine[m][f"{value}_std"] for m in methods]
+            ax.bar(at, means, width, yerr=stds, capsize=2, label=f"coverage > {t}")
+            for i, m in enumerate(methods):
+                ys = [
+                    float(r[value]) for r in rows if r["method"] == m and float(r["threshold"]) == t
+                ]
+                ax.plot(np.full(len(ys), at[i]), ys, "k.", ms=3)
+        ax.set_xticks(x, methods, fontsize=7, rotation=35, ha="right")
+        ax.set(ylim=(0, 1.05), title=f"{value} at the standard and a stricter threshold")
+        ax.title.set_fontsize(9)
+        ax.grid(axis="y", alpha=0.3)
+    marks = [(i, PAPER[m]) for i, m in enumerate(methods) if m in PAPER]
+    if marks:
+        axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
+                     label="paper (Tool-Hang success)")  # fmt: skip
+    axes[1].legend(fontsize=7)
+    report.save(fig, path)

@@ -4,8 +4,10 @@
     python -m minipusht variants --seeds 0 1 2 --out minipusht/results   # the committed results
 
 P1's five objectives and the seven variants of ``zoo.VARIANTS``, each with the P1 defaults
-otherwise, on the P1 evaluation states (``common``); straight flow at NFE 1, 3 and 9. Each
-minus MIP, paired by seed, in ``variants_paired.csv``.
+otherwise, on the P1 evaluation states (``common``); straight flow at NFE 1, 3 and 9.
+``variants_paired.csv``, paired by seed (``BASELINES``): each policy minus MIP and minus
+regression (claim C1's two anchors), and each noised-observation variant minus the variant it
+moves the noise of (claim C3).
 """
 
 from __future__ import annotations
@@ -28,6 +30,13 @@ PAPER = {
     "straight_flow NFE 3": 0.55,
     "straight_flow NFE 9": 0.52,
 }
+
+# (baseline, the labels compared with it) of ``variants_paired.csv``; None: every other label.
+BASELINES = (
+    ("mip", None),
+    ("regression", None),
+    ("mip_dagger", ("mip_dagger_obs",)),
+)
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -54,8 +63,19 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     for s in summary:
         s["paper_tool_hang_success"] = PAPER.get(s["label"], "")
     report.write_csv(out_dir / "variants.csv", summary)
-    common.write_paired(rows, "mip", "label", out_dir / "variants_paired.csv")
+    report.write_csv(out_dir / "variants_paired.csv", paired(rows))
     common.outcome_bars(
         summary, rows, "label", out_dir / "variants.png", "objectives and variants", PAPER
     )
     return rows
+
+
+def paired(rows: list[dict]) -> list[dict]:
+    """Score and success differences, paired by seed, for every (baseline, labels) of
+    ``BASELINES`` (MIP-Obs against MIP is among the "minus MIP" rows)."""
+    out = []
+    for baseline, labels in BASELINES:
+        mine = [r for r in rows if labels is None or r["label"] in (baseline, *labels)]
+        out += [d for value in ("score", "success")
+                for d in report.paired_differences(mine, baseline, value, by="label")]  # fmt: skip
+    return out
