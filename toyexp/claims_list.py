@@ -105,11 +105,12 @@ CLAIMS = [
     Claim(
         "C1", "MIP ≈ TSD ≈ flow > regression ≈ SF ≥ RR; MIP-NoSup, MIP-Dagger worse than MIP "
         "(Tool-Hang: TSD 0.80, MIP 0.80, MIP-NoSup 0.42, MIP-Dagger 0.64, RR 0.54, SF 0.54)",
-        "3 seeds, success: MIP 0.21, RR[appendix] 0.20, regression 0.18, MIP-NoSup 0.16, "
-        "MIP-Dagger 0.10, SF 0.08, TSD 0.02, flow 0.00.",
-        ("python -m minipusht variants --seeds 0 1 2",
-         "python -m minipusht precision --seeds 0 1 2"),
-        f"**partly**: MIP > MIP-NoSup, MIP-Dagger; TSD and flow worst ({STALE})",
+        "3 seeds, score: MIP 0.972 ≈ flow 0.963 ≈ TSD 0.945 > regression 0.899 ≈ SF 0.890 / "
+        "0.894 / 0.887 (NFE 1 / 3 / 9) ≥ RR 0.830; MIP-NoSup 0.885 / 0.879, MIP-Dagger 0.896 "
+        "below MIP (paired; TSD below MIP on success). At coverage > 0.98 no gap opens.",
+        ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",
+         "python -m minipusht precision --seeds 0 1 2 --out minipusht/results"),
+        "**reproduced** on Push-T's score (the paper: Tool-Hang success)",
         ("minipusht/results/variants.csv", "minipusht/results/precision.csv"),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
@@ -123,9 +124,10 @@ CLAIMS = [
     ),
     Claim(
         "C3", "noise in the observation (MIP-Obs, MIP-Dagger-Obs) degrades",
-        "3 seeds, success: MIP-Obs 0.04 vs MIP 0.21; MIP-Dagger-Obs 0.14 vs MIP-Dagger 0.10.",
-        ("python -m minipusht variants --seeds 0 1 2",),
-        f"**partly**: degrades MIP, not MIP-Dagger ({STALE})",
+        "3 seeds, score: MIP-Obs 0.713 vs MIP 0.972 (-0.258 [-0.327, -0.190]); MIP-Dagger-Obs "
+        "0.777 vs MIP-Dagger 0.896 (-0.119 [-0.189, -0.049]); Tool-Hang 0.00 for both.",
+        ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",),
+        "**reproduced**: both degrade (neither collapses to 0 in score)",
         ("minipusht/results/variants.csv",),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),

@@ -18,8 +18,8 @@ from minipusht.studies import common
 
 CLAIMS = ("C1", "C3")
 SUMMARY = "TSD, MIP variants, RR, SF"
-# Tool-Hang success as printed (claim C1; the paper's precise task, not Push-T): drawn on the
-# success panel, tabled beside ours.
+# Tool-Hang success as printed (claim C1's table, averaged over 5 checkpoints and 3 architectures;
+# the paper's precise task, not Push-T): drawn on the success panel, tabled beside ours.
 PAPER = {
     "tsd": 0.80,
     "mip": 0.80,
@@ -29,6 +29,10 @@ PAPER = {
     "straight_flow NFE 1": 0.54,
     "straight_flow NFE 3": 0.55,
     "straight_flow NFE 9": 0.52,
+    # claim C3's table (Chi's U-Net, the architecture nearest ours; Tool-Hang): 0.00 at best
+    # and on average for both noised-observation variants
+    "mip_obs": 0.0,
+    "mip_dagger_obs": 0.0,
 }
 
 # (baseline, the labels compared with it) of ``variants_paired.csv``; None: every other label.
