@@ -21,6 +21,7 @@ __all__ = [
     "mean_std",
     "outcome",
     "paired_differences",
+    "paper_marks",
     "read_csv",
     "save",
     "success_se",
@@ -124,6 +125,12 @@ def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups)
             capsize=2,
             label=group,
         )
+
+
+def paper_marks(ax, marks: list[tuple[float, float]], label: str) -> None:
+    """The paper's numbers beside ours: hollow red circles at ``marks`` (x, y), one legend
+    entry ``label`` (which names the paper's task)."""
+    ax.plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7, label=label)
 
 
 def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:

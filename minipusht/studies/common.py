@@ -65,14 +65,21 @@ def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]
     return summary
 
 
-def write_paired(
-    rows: list[dict], baseline: str, by: str, path: Path, values=("score", "success"), **extra
+def paired_rows(
+    rows: list[dict], baseline: str, by: str, values=("score", "success"), **extra
 ) -> list[dict]:
     """``report.paired_differences`` of every group of ``by`` against ``baseline``, paired by
     seed, for each of ``values`` (score first: the paper's metric), each row tagged with the
-    columns ``extra``; written to ``path`` and returned."""
-    out = [d | extra for value in values
-           for d in report.paired_differences(rows, baseline, value, by=by)]  # fmt: skip
+    columns ``extra``."""
+    return [d | extra for value in values
+            for d in report.paired_differences(rows, baseline, value, by=by)]  # fmt: skip
+
+
+def write_paired(
+    rows: list[dict], baseline: str, by: str, path: Path, values=("score", "success"), **extra
+) -> list[dict]:
+    """``paired_rows``, written to ``path`` and returned."""
+    out = paired_rows(rows, baseline, by, values, **extra)
     report.write_csv(path, out)
     return out
 
@@ -104,8 +111,7 @@ def outcome_bars(
     marks = [(i, paper[lab]) for i, lab in enumerate(labels)
              if paper and isinstance(paper.get(lab), float)]  # fmt: skip
     if marks:
-        axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
-                     label=paper_label)  # fmt: skip
+        report.paper_marks(axes[1], marks, paper_label)
         axes[1].legend(fontsize=7)
     report.save(fig, path)
 

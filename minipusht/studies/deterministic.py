@@ -131,9 +131,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     paired = []
     for which in dict.fromkeys(r["data"] for r in rows):
         mine = [r for r in rows if r["data"] == which]
-        for value in ("score", "success"):
-            gaps = report.paired_differences(mine, "regression", value, by="method")
-            paired += [d | {"data": which} for d in gaps]
+        paired += common.paired_rows(mine, "regression", "method", data=which)
     report.write_csv(out_dir / "deterministic_paired.csv", paired)
     common.outcome_bars(
         summary, rows, "label", out_dir / "deterministic.png",

@@ -39,18 +39,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     paired = []
     for o in zoo.CORE:  # what the norm does to each objective
         mine = [r for r in rows if r["objective"] == o]
-        paired += [d | {"comparison": "L1 - L2"} for d in _paired(mine, f"{o} L2")]
+        paired += common.paired_rows(mine, f"{o} L2", "label", comparison="L1 - L2")
     for n in ("L2", "L1"):  # the ordering under each norm
         mine = [r for r in rows if r["loss"] == n.lower()]
-        paired += [
-            d | {"comparison": f"- regression {n}"} for d in _paired(mine, f"regression {n}")
-        ]
+        paired += common.paired_rows(
+            mine, f"regression {n}", "label", comparison=f"- regression {n}"
+        )
     report.write_csv(out_dir / "loss_paired.csv", paired)
     common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss",
                         PAPER, "paper, Tool-Hang U-Net regression (its exception)")  # fmt: skip
     return rows
-
-
-def _paired(rows: list[dict], baseline: str) -> list[dict]:
-    return [d for value in ("score", "success")
-            for d in report.paired_differences(rows, baseline, value, by="label")]  # fmt: skip

@@ -55,8 +55,9 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     for ax, value in zip(axes, ("success", "score"), strict=True):
         report.bars(ax, list(NOISE_MODES), summary, value, rows, "noise")
         ax.set_title(f"flow, 9 Euler steps: {value}", fontsize=9)
-    paper = [PAPER[n] for n in NOISE_MODES]
-    axes[1].plot(range(3), paper, "o", mfc="white", mec="tab:red", ms=7, label="paper (Push-T)")
+    report.paper_marks(
+        axes[1], [(i, PAPER[n]) for i, n in enumerate(NOISE_MODES)], "paper (Push-T)"
+    )
     axes[1].legend(fontsize=7, loc="lower right")
     axes[0].set_ylim(0, 1.05)
     report.save(fig, out_dir / "mean_action.png")

@@ -39,8 +39,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     paired = []
     for t in THRESHOLDS:  # each policy minus MIP at each threshold, paired by seed
         mine = [r for r in rows if r["threshold"] == t]
-        paired += [d | {"threshold": t} for value in ("success", "score")
-                   for d in report.paired_differences(mine, "mip", value, by="method")]  # fmt: skip
+        paired += common.paired_rows(mine, "mip", "method", ("success", "score"), threshold=t)
     report.write_csv(out_dir / "precision_paired.csv", paired)
     figure(summary, rows, out_dir / "precision.png")
     return rows
@@ -72,7 +71,6 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
         ax.grid(axis="y", alpha=0.3)
     marks = [(i, PAPER[m]) for i, m in enumerate(methods) if m in PAPER]
     if marks:
-        axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
-                     label="paper (Tool-Hang success)")  # fmt: skip
+        report.paper_marks(axes[1], marks, "paper (Tool-Hang success)")
     axes[1].legend(fontsize=7)
     report.save(fig, path)

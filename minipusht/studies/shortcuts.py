@@ -92,7 +92,6 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
                 label="teacher flow's part")  # fmt: skip
     axes[2].legend(fontsize=7)
     marks = [(i, PAPER_TOOL_HANG[lab][1]) for i, lab in enumerate(labels) if lab in PAPER_TOOL_HANG]
-    axes[1].plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7,
-                 label="paper (Tool-Hang, average of last 5)")  # fmt: skip
+    report.paper_marks(axes[1], marks, "paper (Tool-Hang, average of last 5)")
     axes[1].legend(fontsize=7, loc="upper center")
     report.save(fig, path)

@@ -80,6 +80,5 @@ def paired(rows: list[dict]) -> list[dict]:
     out = []
     for baseline, labels in BASELINES:
         mine = [r for r in rows if labels is None or r["label"] in (baseline, *labels)]
-        out += [d for value in ("score", "success")
-                for d in report.paired_differences(mine, baseline, value, by="label")]  # fmt: skip
+        out += common.paired_rows(mine, baseline, "label")
     return out
