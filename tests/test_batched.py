@@ -1,6 +1,8 @@
 """Several seeds trained as one batched model (``train.fit_seeds``) end where separate ``fit``
 runs end, per seed; and the fused optimiser is the same update."""
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -82,3 +84,32 @@ def test_fused_adam_is_the_same_update_and_deterministic():
     torch.testing.assert_close(torch.tensor(fused), torch.tensor(foreach), atol=ATOL, rtol=1e-5)
     for a, b in zip(w0, w1, strict=True):
         torch.testing.assert_close(b, a, atol=ATOL, rtol=0)
+
+
+def test_the_toy_runner_trains_seeds_together_as_it_would_alone():
+    """``python -m toyexp`` trains the seeds of a narrow network together (``run_seeds``): each
+    seed's metrics are those of the network ``run_job`` trains alone, and the work units keep
+    every distilled or wide network alone."""
+    from toyexp import runner
+
+    specs = [runner.parse_spec(s) for s in ("mip", "mip@1", "flow@9:zero", "ctm")]
+    jobs = runner.make_jobs(["reconstruction:report"], specs, seeds=[0, 1, 2], steps=[20],
+                            conds=None, losses=["l2"], full=False)  # fmt: skip
+    groups = runner.network_groups(jobs)
+    assert sorted(len(g) for g in groups) == [1, 1, 1, 3, 3]  # CTM distils a flow: alone
+    assert all(len(g) == 1 for g in runner.network_groups(jobs, batch_seeds=False))
+    wide = runner.make_jobs(["reconstruction:report"], specs[:1], seeds=[0, 1], steps=[20],
+                            conds=None, losses=["l2"], full=True)  # fmt: skip
+    assert all(len(g) == 1 for g in runner.network_groups(wide))  # 256 wide: in turn
+    mip = next(g for g in groups if g[0].specs[0].name == "mip")
+    together = runner.run_seeds(mip)
+    for job, result in zip(mip, together, strict=True):
+        alone = runner.run_job(job)
+        assert [r["seed"] for r in result["rows"]] == [job.seed] * 2
+        for row, ref in zip(result["rows"], alone["rows"], strict=True):
+            # fit_seeds and the fused update round differently from fit (~1e-6 after 20
+            # steps, test_batched_seeds_equal_separate_runs); another seed's network differs
+            # by ~1e-1.
+            assert row["l2"] == pytest.approx(ref["l2"], rel=1e-4), (job.seed, row["objective"])
+    with pytest.raises(ValueError, match="only in their seed"):
+        runner.run_seeds((mip[0], replace(mip[1], cond="concat")))

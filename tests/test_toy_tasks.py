@@ -15,7 +15,8 @@ import torch
 
 from toyexp import objectives, tasks
 from toyexp.__main__ import main
-from toyexp.runner import SHORTCUT_OBJECTIVES, make_jobs, parse_spec, summarize
+from toyexp.runner import SHORTCUT_OBJECTIVES, make_jobs, parse_spec
+from toyexp.tables import summarize
 from toyexp.tasks import lie, projection, reconstruction, sin_inverse
 from toyexp.tasks._common import l1_l2, residual_ratio, trig_sum
 

@@ -2,7 +2,7 @@
 
     python -m toyexp                                  # every task, 3 seeds, L2 (~10 min)
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
-    python -m toyexp --full                           # 256 wide, both conds and losses (~1 h)
+    python -m toyexp --full                           # 256 wide, both conds and losses (~30 min)
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
     python -m toyexp --shortcuts --jobs 1             # S1: CTM, LMD, MeanFlow vs MIP and flow
 
@@ -31,16 +31,14 @@ from .runner import (
     SHORTCUT_OBJECTIVES,
     SHORTCUT_TASKS,
     make_jobs,
+    network_groups,
     parse_spec,
-    plot_steps,
-    reference_rows,
-    run_job_portable,
-    summarize,
-    table,
+    run_group_portable,
     task_configs,
     task_data,
     warm_up,
 )
+from .tables import plot_steps, reference_rows, summarize, table
 
 DESCRIPTION = """\
 Train every toy task x objective x seed, print one mean ± std table per task configuration and
@@ -144,7 +142,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         action="store_true",
         help="closer to the paper's scale: 256 wide, 3 blocks, each task's full_steps, "
         "both conditionings and both losses, the report's modes on the resolvable tasks "
-        "(about an hour on 2 cores)",
+        "(about 30 min on 2 cores, measured with --sequential)",
     )
     parser.add_argument(
         "--shortcuts",
@@ -165,6 +163,15 @@ def parse_args(argv=None) -> argparse.Namespace:
         type=Path,
         default=Path("outputs/toyexp"),
         help="directory for CSV and PNG files (default: outputs/toyexp)",
+    )
+    parser.add_argument(
+        "--sequential",
+        action="store_true",
+        help="train every network alone with Adam's foreach update, the trainer the committed "
+        "results other than toyexp/results/default/ were made with (default: the seeds of each "
+        "network up to 64 wide train together, train.fit_seeds, and every network with Adam's "
+        "fused update: the same networks up to float rounding, faster; --shortcuts, whose "
+        "training times compare networks, always trains them alone)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -192,15 +199,22 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def execute(jobs, workers: int, progress: bool, timed: bool = False) -> list[dict]:
+def execute(
+    jobs, workers: int, progress: bool, timed: bool = False, sequential: bool = False
+) -> list[dict]:
     """Run ``jobs`` (in ``workers`` processes when > 1, ``toyexp.sweep``) with a progress bar;
-    ``timed``: warm each process up first (``warm_up``), for training times that compare."""
+    ``timed``: warm each process up first (``warm_up``) and train every network alone, for
+    training times that compare; ``sequential``: every network alone with Adam's ``foreach``
+    update (else seeds together where ``runner.network_groups`` says, and the fused update)."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
     results = []
     setup = functools.partial(warm_up, jobs) if timed else None
-    for result in sweep.run(run_job_portable, jobs, workers, ordered=False, setup=setup):
-        results.append(result)
-        bar.update()
+    alone = timed or sequential
+    groups = network_groups(jobs, batch_seeds=not alone)
+    run = functools.partial(run_group_portable, fused=not sequential)
+    for group in sweep.run(run, groups, workers, ordered=False, setup=setup):
+        results.extend(group)
+        bar.update(len(group))
     bar.close()
     return results
 
@@ -354,7 +368,9 @@ def main(argv=None) -> None:
         losses=args.losses,
         full=args.full,
     )
-    results = execute(jobs, args.jobs, not args.quiet, timed=args.shortcuts)
+    results = execute(
+        jobs, args.jobs, not args.quiet, timed=args.shortcuts, sequential=args.sequential
+    )
     pairs = list(dict.fromkeys(tc for selector in args.task for tc in task_configs(selector)))
     printed, s1 = [], []
     for task, config in pairs:

@@ -10,6 +10,7 @@ on it; the command prints the 1-minute load average next to them for that reason
     python -m toyexp.bench                      # every task, default steps
     python -m toyexp.bench --task lie --steps 200
     python -m toyexp.bench --batching           # the optimiser and seed-batching options
+    python -m toyexp.bench --rounding           # how far float rounding carries a trained net
 
 ``--batching`` times instead, in one run, what the trainer offers for small networks: Adam's
 ``foreach`` against its ``fused`` update, ``torch.compile`` of the network (C++ code generated
@@ -90,6 +91,39 @@ def batching(steps: int = 300) -> list[dict]:
     return out
 
 
+def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
+    """Regression's reconstruction L2 per seed after each of ``steps``, trained four ways that
+    differ only by float rounding: alone with the ``foreach`` update (``--sequential``), alone
+    with the fused one, the seeds together (``run_seeds``, the default runner), and alone with
+    the learning rate scaled by 1 + 1e-6 (a perturbation of the size of rounding, as a yardstick
+    for how chaotic the training itself is)."""
+    from . import objectives, runner
+
+    spec, out = runner.parse_spec("regression"), []
+    module, data = tasks.get("reconstruction"), runner.task_data("reconstruction", "report")
+    for n in steps:
+        jobs = sorted(runner.make_jobs(["reconstruction:report"], [spec], seeds=list(seeds),
+                                       steps=[n], conds=None, losses=["l2"], full=False),
+                      key=lambda job: job.seed)  # fmt: skip
+        nudged = []
+        for job in jobs:
+            net = runner.network(job, objectives.get("regression"))
+            options = runner.fit_options(job)
+            options["lr"] *= 1 + 1e-6
+            train.fit("regression", net, data.train_obs, data.train_act, seed=job.seed, **options)
+            pred, _ = runner.predict(spec, net, data, 1, torch.Generator().manual_seed(0))
+            nudged.append(module.evaluate(pred, data)["l2"])
+        ways = {
+            "alone, foreach": [runner.run_job(job) for job in jobs],
+            "alone, fused": [runner.run_job(job, fused=True) for job in jobs],
+            "seeds together, fused": runner.run_seeds(tuple(jobs)),
+        }
+        out += [{"steps": n, "trained": way, "l2": [r["rows"][0]["l2"] for r in results]}
+                for way, results in ways.items()]  # fmt: skip
+        out.append({"steps": n, "trained": "alone, foreach, lr x (1 + 1e-6)", "l2": nudged})
+    return out
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.bench",
@@ -104,10 +138,22 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--batching", action="store_true", help="time the optimiser and seed-batching options"
     )
+    parser.add_argument(
+        "--rounding",
+        action="store_true",
+        help="how far float rounding (the fused update, batched seeds) carries a trained toy "
+        "network, against a 1e-6 change of the learning rate",
+    )
     args = parser.parse_args(argv)
     if args.steps is not None and args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     torch.set_num_threads(1)
+    if args.rounding:
+        print("regression on reconstruction:report (64 wide, 50 samples): L2 per seed 0 1 2")
+        for row in rounding():
+            cells = " ".join(f"{v:.5f}" for v in row["l2"])
+            print(f"{row['steps']:5d} steps  {row['trained']:32s} {cells}")
+        return
     if args.batching:
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         print(f"{args.steps or 300} steps, one thread, best of 3; 1-minute load {load:.2f}")

@@ -40,7 +40,7 @@ CLAIMS = [
     Claim(
         "E1", "sin(1/x), N = 1024, 4-layer MLP: neither regression nor flow fits the high "
         "frequencies; flow(z = 0) ≈ regression",
-        "1000 steps, 3 seeds, MSE on |x| < 0.1: regression 0.508 ± 0.053, flow z = 0 "
+        "1000 steps, 3 seeds, MSE on |x| < 0.1: regression 0.497 ± 0.061, flow z = 0 "
         "0.503 ± 0.011, predicting 0: 0.520. With 10x training or FiLM regression starts to "
         "fit the band and flow does not.",
         ("python -m toyexp --task sin_inverse",),
@@ -167,7 +167,7 @@ CLAIMS = [
         "`--full`, 3 seeds: regression has the lowest reconstruction L2 (0.0045) in 3 of 4 "
         "settings; on the geometric metrics MIP or the toy code's SF is lowest, flow matching "
         "never.",
-        ("python -m toyexp --full",),
+        ("python -m toyexp --full --sequential",),
         "**reproduced** (reconstruction); **partly** (off-subspace: MIP and SF, not flow)",
         ("toyexp/results/README.md",), TOY, "tutorial/03_manifold_adherence.ipynb",
     ),
@@ -265,7 +265,8 @@ CLAIMS = [
         "0.207, LMD and MeanFlow higher still. Push-T, recipe's network, 3 seeds, score at 2 "
         "calls: MIP 0.972, LMD 0.867 (-0.105 [-0.140, -0.070]), CTM 0.712, MeanFlow 0.701, flow "
         "0.767; flow at 9 steps 0.963 (level). CTM end to end 2.25x MIP's training time (bench).",
-        ("python -m toyexp --shortcuts --jobs 1", "python -m toyexp.population --shortcuts",
+        ("python -m toyexp --shortcuts --sequential --jobs 1",
+         "python -m toyexp.population --shortcuts",
          "python -m minipusht shortcuts --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** on the toy tasks and on Push-T (every shortcut policy below MIP, paired)",
         ("toyexp/results/shortcuts/shortcuts.csv", "minipusht/results/shortcuts.csv"),

@@ -1,7 +1,7 @@
-"""Train every (task, objective, conditioning, loss, seed) combination and tabulate the metrics.
+"""Train every (task, objective, conditioning, loss, seed) combination and evaluate it.
 
 The command line is ``python -m toyexp`` (``toyexp/__main__.py``); this module holds the parts
-it is built from, usable from notebooks too:
+it is built from, usable from notebooks too (``toyexp.tables`` summarises and prints the rows):
 
     specs = [parse_spec("regression"), parse_spec("flow@9:zero")]
     jobs = make_jobs(["reconstruction:report"], specs, seeds=[0], steps=[None],
@@ -32,23 +32,30 @@ process, so one flow serves as every distilled row's teacher and the flow row), 
 ``train_s`` is end to end, the teacher's training time (also in ``teacher_s``) plus their own.
 Flow-map objectives (``OBS_EXTRA``) get a network with that many more observation inputs.
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
+
+Two ways to train, one trainer (``toyexp.train``). ``run_job`` trains one network alone.
+``run_seeds`` trains the seeds of one network together (``train.fit_seeds``, Adam's fused update):
+each seed's network is the one ``run_job`` would train, up to float rounding, in less time where
+the network is narrow (``BATCH_SEEDS_UP_TO``). ``network_groups`` decides which jobs go together.
 """
 
-import math
 import re
 import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from pathlib import Path
 
 import torch
 
-from . import nets, objectives, records, tasks, train
+from . import nets, objectives, tasks, train
 
 CONDS = ("film", "concat")
 LOSSES = ("l2", "l1")
 FULL_SIZE = {"hidden": 256, "depth": 3}
+# Seeds train together up to this width: ``python -m toyexp.bench --batching`` measured 3 seeds
+# batched (fused Adam) at about 0.7x the time of 3 in turn 64 wide, and slower than in turn
+# 256 wide, where this CPU's batched matmuls lose to separate ones (toyexp/results/README.md).
+BATCH_SEEDS_UP_TO = 64
 # --full defaults: the report's five modes (regression, flow, its "straight flow", MIP, MIP one
 # step) plus the free flow read-out from z = 0, on the configurations 50 samples can resolve
 # (the report configurations sit at chance at any training length; sin(1/x) is about a small
@@ -213,35 +220,52 @@ def predict(spec: Spec, net, data: tasks.Data, n_draws: int, generator) -> tuple
     return draws.mean(dim=0).cpu(), draws.std(dim=0).cpu()
 
 
-def _train(job: Job, name: str, hparams: dict) -> tuple:
-    """``(net, history, seconds)``: objective ``name`` trained for ``job``'s task and budget."""
-    config = job.resolved_config()
-    data = task_data(job.task, job.config)
-    objective = objectives.get(name)
-    device = train.training_device()  # $TRAINING_DEVICE (--device), else the CPU
+def network(job: Job, objective) -> torch.nn.Module:
+    """``job``'s untrained network for ``objective``, initialised from ``torch.manual_seed(seed)``
+    on the training device (``$TRAINING_DEVICE``, set by ``--device``, else the CPU)."""
+    config, data = job.resolved_config(), task_data(job.task, job.config)
     torch.manual_seed(job.seed)
-    net = nets.ConditionalMLP(
+    return nets.ConditionalMLP(
         data.train_obs.shape[1] + getattr(objective, "OBS_EXTRA", 0),
         data.act_shape,
         hidden=config.hidden,
         depth=config.depth,
         cond=job.cond,
-    ).to(device)
+    ).to(train.training_device())
+
+
+def fit_options(job: Job) -> dict:
+    """``fit``'s keyword arguments for ``job``'s budget and loss norm."""
+    config = job.resolved_config()
+    return {"steps": config.steps, "batch_size": config.batch_size, "lr": config.lr,
+            "progress": False, "norm": job.loss}  # fmt: skip
+
+
+def _train(job: Job, name: str, hparams: dict, fused: bool = False) -> tuple:
+    """``(net, history, seconds)``: objective ``name`` trained for ``job``'s task and budget."""
+    data, objective = task_data(job.task, job.config), objectives.get(name)
+    net = network(job, objective)
+    device = next(net.parameters()).device
+    obs, act = data.train_obs.to(device), data.train_act.to(device)
     start = time.perf_counter()
-    history = train.fit(
-        objective,
-        net,
-        data.train_obs.to(device),
-        data.train_act.to(device),
-        steps=config.steps,
-        batch_size=config.batch_size,
-        lr=config.lr,
-        seed=job.seed,
-        progress=False,
-        norm=job.loss,
-        **hparams,
-    )
+    history = train.fit(objective, net, obs, act, seed=job.seed, fused=fused, **fit_options(job),
+                        **hparams)  # fmt: skip
     return net, history, time.perf_counter() - start
+
+
+def _train_seeds(jobs: tuple[Job, ...], name: str, hparams: dict) -> list[tuple]:
+    """``_train`` of every job of ``jobs`` (one network, several seeds) at once, through
+    ``train.fit_seeds`` with Adam's fused update; each seed's seconds are an equal share of the
+    batch's."""
+    data, objective = task_data(jobs[0].task, jobs[0].config), objectives.get(name)
+    trained = [network(job, objective) for job in jobs]
+    device = next(trained[0].parameters()).device
+    obs, act = [data.train_obs.to(device)] * len(jobs), [data.train_act.to(device)] * len(jobs)
+    start = time.perf_counter()
+    histories = train.fit_seeds(objective, trained, obs, act, seeds=[job.seed for job in jobs],
+                                fused=True, **fit_options(jobs[0]), **hparams)  # fmt: skip
+    share = (time.perf_counter() - start) / len(jobs)
+    return [(net, history, share) for net, history in zip(trained, histories, strict=True)]
 
 
 # Teachers trained in this process, by (job without specs, objective name).
@@ -269,27 +293,48 @@ def warm_up(jobs) -> None:
         _train(short, name, {**job.specs[0].hparams, **extra})
 
 
-def run_job(job: Job) -> dict:
-    """Train one network and evaluate its read-outs.
+def run_job(job: Job, fused: bool = False) -> dict:
+    """Train one network (Adam's ``foreach`` update, or its ``fused`` one) and evaluate its
+    read-outs.
 
     Returns ``{"rows": [one metrics dict per read-out], "preds": {label: {"pred", "std"}}}``.
     """
     torch.set_num_threads(1)
-    module = tasks.get(job.task)
-    config = job.resolved_config()
-    data = task_data(job.task, job.config)
     first = job.specs[0]
     teacher_name, timing = getattr(objectives.get(first.name), "TEACHER", None), {}
     kept = TEACHERS.get((replace(job, specs=()), first.name)) if not first.hparams else None
     if teacher_name is not None:
         teacher, _, teacher_s = trained_teacher(job, teacher_name)
         teacher.requires_grad_(False)  # trained already; the student's loss only reads it
-        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher})
+        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher}, fused)
         train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
     elif kept is not None:  # this flow was trained already, as a teacher
         net, history, train_s = kept
     else:
-        net, history, train_s = _train(job, first.name, first.hparams)
+        net, history, train_s = _train(job, first.name, first.hparams, fused)
+    return _evaluate(job, net, history, train_s, timing)
+
+
+def run_seeds(jobs: tuple[Job, ...]) -> list[dict]:
+    """``run_job`` for jobs that differ only in their seed, their networks trained together
+    (``_train_seeds``); one result per job, in order. Distilled objectives (``TEACHER``) train
+    alone (``run_job``)."""
+    torch.set_num_threads(1)
+    first = jobs[0].specs[0]
+    if any(replace(job, seed=0) != replace(jobs[0], seed=0) for job in jobs):
+        raise ValueError("run_seeds takes jobs that differ only in their seed")
+    if getattr(objectives.get(first.name), "TEACHER", None) is not None:
+        raise ValueError(f"{first.name} distils a teacher: train it with run_job")
+    trained = _train_seeds(jobs, first.name, first.hparams)
+    return [
+        _evaluate(job, *net_history_s, {}) for job, net_history_s in zip(jobs, trained, strict=True)
+    ]
+
+
+def _evaluate(job: Job, net, history: list[float], train_s: float, timing: dict) -> dict:
+    """``run_job``'s result for ``job``'s trained ``net``: one metrics row per read-out."""
+    module, config = tasks.get(job.task), job.resolved_config()
+    data = task_data(job.task, job.config)
     rows, preds = [], {}
     for spec in job.specs:
         start = time.perf_counter()
@@ -316,130 +361,29 @@ def run_job(job: Job) -> dict:
     return {"job": job, "rows": rows, "preds": preds}
 
 
-def run_job_portable(job: Job) -> dict:
-    """``run_job`` with predictions as numpy arrays, cheap to send between processes (a module
-    function, not one of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
-    result = run_job(job)
-    result["preds"] = {
-        label: {k: None if v is None else v.numpy() for k, v in p.items()}
-        for label, p in result["preds"].items()
-    }
-    return result
-
-
-def reference_rows(task: str, config: str, seeds) -> list[dict]:
-    """Rows for predictions needing no training: ``ref:truth`` (the target itself),
-    ``ref:zero`` (0 everywhere) and ``ref:gaussian`` (i.i.d. N(0, rms^2) with the target's
-    rms, seeded per seed): the perfect score and two chance levels of every metric."""
-    module, data = tasks.get(task), task_data(task, config)
-    rms = data.eval_act.square().mean().sqrt()
-    rows = []
-    for seed in seeds:
-        gen = torch.Generator().manual_seed(20_000 + seed)
-        refs = {
-            "ref:truth": data.eval_act,
-            "ref:zero": torch.zeros_like(data.eval_act),
-            "ref:gaussian": rms * torch.randn(data.eval_act.shape, generator=gen),
-        }
-        for label, pred in refs.items():
-            rows.append(
-                {
-                    "task": task,
-                    "config": config,
-                    "objective": label,
-                    "cond": "-",
-                    "loss": "-",
-                    "steps": 0,
-                    "seed": seed,
-                    **module.evaluate(pred, data),
-                }
-            )
-    return rows
-
-
-GROUP_KEYS = ("task", "config", "objective", "cond", "loss", "steps")
-RUN_KEYS = ("seed", "train_s", "eval_s", "final_loss")
-
-
-def summarize(rows: list[dict]) -> list[dict]:
-    """Mean and standard deviation over seeds of every metric, one row per group of
-    ``GROUP_KEYS``, in first-seen order (``records.mean_std``). Keys ``<metric>_mean``,
-    ``<metric>_std``, ``n``."""
-    return records.mean_std(rows, GROUP_KEYS, skip=("seed",))
-
-
-def fmt(mean: float, std: float, n: int = 2) -> str:
-    """``"0.0123 ± 0.0004"``, with fewer decimals for large values; the bare mean when it
-    comes from ``n = 1`` seed (there is no spread to show)."""
-    if math.isnan(mean):
-        return "-"
-    digits = 0 if abs(mean) >= 100 else 3 if abs(mean) >= 1 else 4
-    if n < 2:
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ± {std:.{digits}f}"
-
-
-def table(summary: list[dict], metrics, show: tuple[str, ...]) -> str:
-    """A plain-text table: one line per summary row, ``metrics`` as mean ± std columns (the
-    bare value for a single seed, with ``(1 seed)`` in the header when no row has more);
-    ``show`` lists the grouping keys that vary and so get their own column."""
-    single = all(r.get("n", 2) < 2 for r in summary)
-    head = ["objective (1 seed)" if single else "objective", *show, *metrics]
-    lines = [
-        [
-            r["objective"],
-            *(str(r[k]) for k in show),
-            *(fmt(r[f"{m}_mean"], r[f"{m}_std"], r.get("n", 2)) for m in metrics),
-        ]
-        for r in summary
-    ]
-    widths = [max(len(x) for x in col) for col in zip(head, *lines, strict=True)]
-    render = [
-        "  ".join(
-            x.ljust(w) if i == 0 else x.rjust(w)
-            for i, (x, w) in enumerate(zip(line, widths, strict=True))
+def network_groups(jobs: list[Job], batch_seeds: bool = True) -> list[tuple[Job, ...]]:
+    """``jobs`` as units of work, dearest first: with ``batch_seeds``, the seeds of a network at
+    most ``BATCH_SEEDS_UP_TO`` wide and with no teacher go together (``run_seeds``); every other
+    job goes alone."""
+    groups: dict[Job, list[Job]] = defaultdict(list)
+    for job in jobs:
+        together = (
+            batch_seeds
+            and job.resolved_config().hidden <= BATCH_SEEDS_UP_TO
+            and getattr(objectives.get(job.specs[0].name), "TEACHER", None) is None
         )
-        for line in [head, *lines]
-    ]
-    return "\n".join([render[0], "-" * len(render[0]), *render[1:]])
+        groups[replace(job, seed=0) if together else job].append(job)
+    return sorted((tuple(g) for g in groups.values()), key=lambda g: -sum(j.cost for j in g))
 
 
-def plot_steps(summary: list[dict], metrics, title: str, path: Path):
-    """Each metric (mean ± std over seeds) against training steps, one line per objective,
-    conditioning and loss."""
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 2.6, 3.6))
-    axes = [axes] if len(metrics) == 1 else list(axes)
-    lines: dict[tuple, list[dict]] = defaultdict(list)
-    for row in summary:
-        if not row["objective"].startswith("ref:"):
-            lines[(row["objective"], row["cond"], row["loss"])].append(row)
-    one_setting = len({key[1:] for key in lines}) == 1
-    for ax, metric in zip(axes, metrics, strict=True):
-        for (objective, cond, loss), rows in lines.items():
-            rows = sorted(rows, key=lambda r: r["steps"])
-            ax.errorbar(
-                [r["steps"] for r in rows],
-                [r[f"{metric}_mean"] for r in rows],
-                yerr=[r[f"{metric}_std"] for r in rows],
-                marker="o",
-                capsize=2,
-                linestyle="-" if cond in ("film", "-") else "--",
-                label=objective if one_setting else f"{objective} {cond} {loss}",
-            )
-        steps = sorted({r["steps"] for rows in lines.values() for r in rows})
-        values = [r[f"{metric}_mean"] for rows in lines.values() for r in rows]
-        values = [v for v in values if v > 0 and not math.isnan(v)]
-        ax.set_xscale("log")
-        ax.set_xticks(steps, [str(s) for s in steps])
-        ax.xaxis.set_minor_locator(plt.NullLocator())
-        if values and max(values) > 10 * min(values):  # log only across a decade or more
-            ax.set_yscale("log")
-        ax.set_xlabel("training steps")
-        ax.set_title(metric)
-    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+def run_group_portable(group: tuple[Job, ...], fused: bool = False) -> list[dict]:
+    """One unit of ``network_groups`` (``run_seeds``, or ``run_job`` for a single job), with
+    predictions as numpy arrays, cheap to send between processes (a module function, not one
+    of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
+    results = run_seeds(group) if len(group) > 1 else [run_job(group[0], fused)]
+    for result in results:
+        result["preds"] = {
+            label: {k: None if v is None else v.numpy() for k, v in p.items()}
+            for label, p in result["preds"].items()
+        }
+    return results

@@ -214,7 +214,7 @@ def fit_seeds(
                 torch.cat([a[i] for a, i in zip(act, idx, strict=True)]))  # fmt: skip
 
     def losses(obs_b, act_b):
-        with batched.SeedDraws(placeholder, generators, b), batched.split_by_seed(module, k):
+        with batched.SeedDraws(placeholder, generators, b):
             out = module.loss(model, obs_b, act_b, generator=placeholder, **hparams)
         if out.shape != (k,):
             raise ValueError(f"{module.NAME}: its loss does not reduce through _common.error, "
@@ -224,11 +224,13 @@ def fit_seeds(
     def clip(max_norm):
         batched.clip_per_seed(list(model.parameters()), max_norm)
 
-    histories = _loop(
-        module, model, batch, losses, clip, steps=steps, lr=lr, ema=ema, ema_warmup=ema_warmup,
-        weight_decay=weight_decay, lr_schedule=lr_schedule, warmup=warmup, lr_final=lr_final,
-        grad_clip=grad_clip, precision=precision, device=device, fused=fused, progress=progress,
-    )  # fmt: skip
+    with batched.split_by_seed(module, k):  # every loss of the loop reduces per seed
+        histories = _loop(
+            module, model, batch, losses, clip, steps=steps, lr=lr, ema=ema,
+            ema_warmup=ema_warmup, weight_decay=weight_decay, lr_schedule=lr_schedule,
+            warmup=warmup, lr_final=lr_final, grad_clip=grad_clip, precision=precision,
+            device=device, fused=fused, progress=progress,
+        )  # fmt: skip
     batched.unstack_into(model, nets)
     for net in nets:
         net.eval()
