@@ -170,8 +170,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="train every network alone with Adam's foreach update, the trainer the committed "
         "results other than toyexp/results/default/ were made with (default: the seeds of each "
         "network up to 64 wide train together, train.fit_seeds, and every network with Adam's "
-        "fused update: the same networks up to float rounding, faster; --shortcuts, whose "
-        "training times compare networks, always trains them alone)",
+        "fused update: faster, and equal to float rounding at first, though over a thousand "
+        "steps rounding, like any change of its size, draws another sample of the seed-to-seed "
+        "scatter, see python -m toyexp.bench --rounding; --shortcuts, whose training times "
+        "compare networks, always trains them alone)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(

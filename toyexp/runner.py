@@ -34,9 +34,11 @@ Flow-map objectives (``OBS_EXTRA``) get a network with that many more observatio
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
 
 Two ways to train, one trainer (``toyexp.train``). ``run_job`` trains one network alone.
-``run_seeds`` trains the seeds of one network together (``train.fit_seeds``, Adam's fused update):
-each seed's network is the one ``run_job`` would train, up to float rounding, in less time where
-the network is narrow (``BATCH_SEEDS_UP_TO``). ``network_groups`` decides which jobs go together.
+``run_seeds`` trains the seeds of one network together (``train.fit_seeds``, Adam's fused update),
+in less time where the network is narrow (``BATCH_SEEDS_UP_TO``): each seed's training is
+``run_job``'s up to float rounding, which long runs on few samples amplify into another draw of
+the seed-to-seed scatter (``python -m toyexp.bench --rounding``). ``network_groups`` decides
+which jobs go together.
 """
 
 import re
