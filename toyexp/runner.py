@@ -274,13 +274,13 @@ def _train_seeds(jobs: tuple[Job, ...], name: str, hparams: dict) -> list[tuple]
 TEACHERS: dict[tuple, tuple] = {}
 
 
-def trained_teacher(job: Job, name: str) -> tuple:
+def trained_teacher(job: Job, name: str, fused: bool = False) -> tuple:
     """``_train`` of the teacher objective ``name`` for ``job``'s task, seed and budget, kept for
     the process: a flow trained for a seed is every distilled row's teacher and, when its own
     job comes later (``make_jobs`` starts with the dearer distilled jobs), the flow row's net."""
-    key = (replace(job, specs=()), name)
+    key = (replace(job, specs=()), name, fused)
     if key not in TEACHERS:
-        TEACHERS[key] = _train(job, name, {})
+        TEACHERS[key] = _train(job, name, {}, fused)
     return TEACHERS[key]
 
 
@@ -304,9 +304,9 @@ def run_job(job: Job, fused: bool = False) -> dict:
     torch.set_num_threads(1)
     first = job.specs[0]
     teacher_name, timing = getattr(objectives.get(first.name), "TEACHER", None), {}
-    kept = TEACHERS.get((replace(job, specs=()), first.name)) if not first.hparams else None
+    kept = TEACHERS.get((replace(job, specs=()), first.name, fused)) if not first.hparams else None
     if teacher_name is not None:
-        teacher, _, teacher_s = trained_teacher(job, teacher_name)
+        teacher, _, teacher_s = trained_teacher(job, teacher_name, fused)
         teacher.requires_grad_(False)  # trained already; the student's loss only reads it
         net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher}, fused)
         train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
