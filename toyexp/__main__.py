@@ -1,6 +1,6 @@
 """``python -m toyexp``: the paper's toy experiments (claims E1 and A3), tables and figures.
 
-    python -m toyexp                                  # every task, 3 seeds, L2 (~10 min)
+    python -m toyexp                                  # every task, 3 seeds, L2 (~3 min)
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
     python -m toyexp --full                           # 256 wide, both conds and losses (~30 min)
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
