@@ -244,9 +244,13 @@ CLAIMS = [
     ),
     Claim(
         "P5", "dataset quality: GCPs stay above regression, though they lose more",
-        "200 demos per expert style, seed 0, success: MIP above regression for every style; "
-        "flow near 0 throughout.",
-        ("python -m minipusht quality",), f"**partly** ({STALE})",
+        "200 demos per expert style, 3 seeds, score: flow and MIP above regression on every "
+        "style (delayed expert: regression 0.634, MIP 0.778, flow 0.861). The delayed data "
+        "cost regression most (-0.245), MIP -0.189, flow -0.098 (both losses smaller than "
+        "regression's, paired); the noisy data cost nobody. Paper: Tool-Hang success.",
+        ("python -m minipusht quality --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: GCPs above regression at every quality (reproduced); they lose less, not "
+        "more (not reproduced)",
         ("minipusht/results/quality.csv",), f"{PUSHT}#p5-dataset-quality-quality",
     ),
     Claim(
