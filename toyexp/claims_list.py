@@ -247,7 +247,8 @@ CLAIMS = [
         "200 demos per expert style, 3 seeds, score: flow and MIP above regression on every "
         "style (delayed expert: regression 0.634, MIP 0.778, flow 0.861). The delayed data "
         "cost regression most (-0.245), MIP -0.189, flow -0.098 (both losses smaller than "
-        "regression's, paired); the noisy data cost nobody. Paper: Tool-Hang success.",
+        "regression's, paired); the noisy data cost nobody. In success (the paper's metric, on "
+        "Tool-Hang) MIP is above regression on every style, flow only on the delayed data.",
         ("python -m minipusht quality --seeds 0 1 2 --out minipusht/results",),
         "**partly**: GCPs above regression at every quality (reproduced); they lose less, not "
         "more (not reproduced)",
