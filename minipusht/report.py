@@ -112,11 +112,13 @@ def save(fig, path: Path, dpi: int = 110) -> None:
     print(f"wrote {path}")
 
 
-def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> None:
-    """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows)."""
+def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> dict:
+    """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows);
+    returns each group's line colour."""
+    colors = {}
     for group in groups:
         mine = [s for s in summary if s[by] == group]
-        ax.errorbar(
+        bars = ax.errorbar(
             [s[x] for s in mine],
             [s[f"{value}_mean"] for s in mine],
             [s[f"{value}_std"] for s in mine],
@@ -125,12 +127,14 @@ def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups)
             capsize=2,
             label=group,
         )
+        colors[group] = bars.lines[0].get_color()
+    return colors
 
 
-def paper_marks(ax, marks: list[tuple[float, float]], label: str) -> None:
-    """The paper's numbers beside ours: hollow red circles at ``marks`` (x, y), one legend
-    entry ``label`` (which names the paper's task)."""
-    ax.plot(*zip(*marks, strict=True), "o", mfc="white", mec="tab:red", ms=7, label=label)
+def paper_marks(ax, marks: list[tuple[float, float]], label: str | None, color="tab:red") -> None:
+    """The paper's numbers beside ours: hollow circles at ``marks`` (x, y), red unless told
+    ``color``, one legend entry ``label`` (which names the paper's task; None: no entry)."""
+    ax.plot(*zip(*marks, strict=True), "o", mfc="white", mec=color, ms=7, label=label)
 
 
 def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:

@@ -14,6 +14,7 @@ from minipusht.studies.clusters import FirstChunk, gaussian_separation, separati
 from minipusht.studies.diversity import route, winding
 from minipusht.studies.lipschitz import measure
 from minipusht.studies.stabilise import TWO_PASS, two_pass
+from toyexp.records import read_csv
 
 SMALL = "deterministic_s0_n200"
 
@@ -304,6 +305,12 @@ def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkey
     assert all(r["off_manifold_k2"] >= r["off_manifold_k4"] >= r["off_manifold_k8"] for r in rows)
     written = {p.name for p in tmp_path.iterdir()}
     assert {"lipschitz.csv", "lipschitz.png", "off_manifold.csv", "off_manifold.png"} <= written
+    paired = read_csv(tmp_path / "off_manifold_paired.csv")
+    assert {r["label"] for r in paired} == {
+        "regression", "flow NFE 1", "flow NFE 3", "flow NFE 9", "straight_flow",
+        "residual_regression",
+    }  # fmt: skip
+    assert {r["value"] for r in paired} >= {"off_manifold_k4", "validation_mse", "score"}
 
 
 def test_knn_study_writes_its_results(tmp_path, monkeypatch):
@@ -317,6 +324,28 @@ def test_knn_study_writes_its_results(tmp_path, monkeypatch):
     ]
     assert rows[0]["horizon"] == 8 and all(0 <= r["success"] <= 1 for r in rows)
     assert (tmp_path / "knn.png").exists()
+    assert not (tmp_path / "knn_versus_learned.csv").exists()  # no chunk study to compare with
+
+
+def test_knn_versus_learned_subtracts_the_all_demos_lookup(tmp_path):
+    """Hand-built rows: the learned flow beats the lookup by 0.3 + 0.01 * seed at chunk 8, so
+    the difference is 0.31 with an interval around it; a chunk length the lookup did not run
+    (16) is left out."""
+    from minipusht.studies import knn
+
+    lookup = [{"method": knn.LOOKUP, "horizon": 8, "seed": "", "score": 0.5, "success": 0.2},
+              {"method": "knn (k=5), a third of the demos", "horizon": 8, "seed": 0,
+               "score": 0.1, "success": 0.0}]  # fmt: skip
+    learned = [{"method": "flow", "horizon": h, "seed": s, "score": 0.8 + 0.01 * s,
+                "success": 0.2} for h in (8, 16) for s in range(3)]  # fmt: skip
+    report.write_csv(tmp_path / "chunk_runs.csv", learned)
+    out = knn.versus_learned(lookup, tmp_path / "chunk_runs.csv")
+    (score,) = [d for d in out if d["value"] == "score"]
+    assert score["horizon"] == 8 and score["pairs"] == 3 and score["baseline"] == knn.LOOKUP
+    assert score["diff"] == pytest.approx(0.31) and score["low"] < 0.31 < score["high"]
+    assert score["verdict"] == "better"
+    (success,) = [d for d in out if d["value"] == "success"]
+    assert success["diff"] == pytest.approx(0.0)
 
 
 def test_subsets_are_the_episodes_asked_for_and_thirds_are_disjoint():
@@ -410,3 +439,21 @@ def test_zoo_ship_copies_checkpoints_within_the_size_limit(tmp_path, monkeypatch
     monkeypatch.setattr(zoo, "find_checkpoint", lambda config, sha, seed: None)
     with pytest.raises(ValueError, match="not trained"):
         zoo.ship(entries)
+
+
+def test_nfe_paired_subtracts_nfe_one_per_method_and_seed():
+    """Hand-built rows: MIP's second pass adds 0.2 + 0.01 * seed to the score and lowers the
+    validation MSE (better, since lower is better); regression has one NFE, so no row."""
+    from minipusht.studies import nfe
+
+    rows = [{"method": "mip", "nfe": n, "seed": s, "score": 0.5 + (n - 1) * (0.2 + 0.01 * s),
+             "success": 0.3, "validation_mse": 0.05 - 0.01 * (n - 1), "waypoints_in_t": 0.2}
+            for n in (1, 2) for s in range(3)]  # fmt: skip
+    rows += [{"method": "regression", "nfe": 1, "seed": s, "score": 0.9, "success": 0.5,
+              "validation_mse": 0.02, "waypoints_in_t": 0.2} for s in range(3)]  # fmt: skip
+    out = {(d["method"], d["value"]): d for d in nfe.paired(rows)}
+    assert {m for m, _ in out} == {"mip"}
+    score = out["mip", "score"]
+    assert score["nfe"] == "2" and score["diff"] == pytest.approx(0.21)
+    assert score["verdict"] == "better" and out["mip", "validation_mse"]["verdict"] == "better"
+    assert out["mip", "success"]["verdict"] == "level"

@@ -116,10 +116,12 @@ def outcome_bars(
     report.save(fig, path)
 
 
-def horizon_lines(summary, path, title, methods) -> None:
-    """Success and score against the chunk length (``zoo.HORIZONS``), one line per method."""
+def horizon_lines(summary, path, title, methods, paper=None, paper_label="") -> None:
+    """Score (the paper's metric) and success against the chunk length (``zoo.HORIZONS``), one
+    line per method; ``paper`` (horizon -> the paper's success rate, on the task ``paper_label``
+    names) drawn as hollow red circles on the success panel."""
     fig, axes = report.figure(1, 2, figsize=(9, 3.4))
-    for ax, value in zip(axes, ("success", "score"), strict=True):
+    for ax, value in zip(axes, ("score", "success"), strict=True):
         report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
         ax.set(
             xscale="log",
@@ -130,5 +132,9 @@ def horizon_lines(summary, path, title, methods) -> None:
         )
         ax.set_title(f"{title}: {value}", fontsize=9)
         ax.grid(alpha=0.3)
+    if paper:
+        report.paper_marks(axes[1], sorted(paper.items()), paper_label)
     axes[0].legend(fontsize=7)
+    if paper:
+        axes[1].legend(fontsize=7)
     report.save(fig, path)

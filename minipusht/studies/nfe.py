@@ -38,13 +38,14 @@ NFES = {
     "mip": (1, 2),
     "flow": (1, 3, 9, 20),  # 20: beyond the paper's list, where our flow stops improving
 }
-PAPER = {  # Tool-Hang, Chi-UNet (claim C2), success at each NFE
-    "regression": "0.46",
-    "straight_flow": "0.54 / 0.55 / 0.52",
-    "residual_regression": "0.31 / 0.33",
-    "mip": "0.50 / 0.74",
-    "flow": "0.32 / 0.55 / 0.66",
+PAPER = {  # Tool-Hang, Chi-UNet (claim C2): success at each NFE, averaged over 5 checkpoints
+    "regression": {1: 0.46},
+    "straight_flow": {1: 0.54, 3: 0.55, 9: 0.52},
+    "residual_regression": {1: 0.31, 2: 0.33},
+    "mip": {1: 0.50, 2: 0.74},
+    "flow": {1: 0.32, 3: 0.55, 9: 0.66},
 }
+PAPER_LABEL = "paper, Tool-Hang success (avg of 5 checkpoints)"
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -86,29 +87,50 @@ def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=T
         rows, ("method", "nfe"), ("success", "score", "validation_mse", "waypoints_in_t")
     )
     for s in summary:
-        s["paper_success"] = PAPER[s["method"]]
+        s["paper_tool_hang_success"] = PAPER[s["method"]].get(s["nfe"], "")
     report.write_csv(out_dir / "nfe_runs.csv", rows)
     report.write_csv(out_dir / "nfe.csv", summary)
+    report.write_csv(out_dir / "nfe_paired.csv", paired(rows))
     plot(summary, expert_inside, out_dir / "nfe.png")
     flow = zoo.load(zoo.entry("flow", seeds[0]))
     plot_chunks(flow, val, out_dir / "nfe_chunks.png")
     return rows
 
 
+def paired(rows: list[dict]) -> list[dict]:
+    """Paired by seed, per method: each NFE minus NFE 1 (C2: does iterating help?), for the
+    score, success, validation MSE (lower is better) and the waypoints inside the T."""
+    out = []
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r | {"nfe": str(r["nfe"])} for r in rows if r["method"] == method]
+        for value in ("score", "success", "validation_mse", "waypoints_in_t"):
+            diffs = report.paired_differences(
+                mine, "1", value, by="nfe", lower_is_better=value == "validation_mse"
+            )
+            out += [d | {"method": method, "comparison": "minus NFE 1"} for d in diffs]
+    return out
+
+
 def plot(summary: list[dict], expert_inside: float, path) -> None:
+    """Score (the paper's metric), success (with the paper's Tool-Hang success as hollow
+    markers in each method's colour), validation MSE and waypoints inside the T against NFE."""
     fig, axes = report.figure(1, 4, figsize=(14, 3.3))
     panels = (
-        ("success", "closed-loop success"),
         ("score", "mean max score"),
+        ("success", "closed-loop success"),
         ("validation_mse", "validation MSE (normalised)"),
         ("waypoints_in_t", "planned waypoints inside the T"),
     )
     for ax, (value, title) in zip(axes, panels, strict=True):
-        report.errorbar_lines(ax, summary, "nfe", value, "method", NFES)
+        colors = report.errorbar_lines(ax, summary, "nfe", value, "method", NFES)
         nfes = sorted({n for counts in NFES.values() for n in counts})
         ax.set(xscale="log", xticks=nfes, xticklabels=[str(n) for n in nfes], xlabel="NFE")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
+    for method, color in colors.items():
+        report.paper_marks(axes[1], sorted(PAPER[method].items()), None, color)
+    axes[1].plot([], [], "o", mfc="white", mec="grey", ms=7, label=PAPER_LABEL)
+    axes[1].legend(fontsize=6, loc="lower right")
     axes[3].axhline(expert_inside, color="k", ls=":", label="expert")
     axes[0].legend(fontsize=7)
     axes[3].legend(fontsize=6)

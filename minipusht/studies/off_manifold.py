@@ -72,12 +72,35 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         s["paper_off_manifold"], s["paper_validation"] = paper or ("", "")
     report.write_csv(out_dir / "off_manifold_runs.csv", rows)
     report.write_csv(out_dir / "off_manifold.csv", summary)
+    report.write_csv(out_dir / "off_manifold_paired.csv", paired(rows))
     plot_off_manifold(summary, out_dir / "off_manifold.png")
     return rows
 
 
+def label(row: dict) -> str:
+    """``method`` or ``method NFE n``."""
+    return row["method"] + (f" NFE {row['nfe']}" if str(row["nfe"]) != "" else "")
+
+
+def paired(rows: list[dict]) -> list[dict]:
+    """Paired by seed: every policy (flow at each NFE) minus MIP, the paper's closest but for
+    flow, in the off-manifold norm at every k and the validation MSE (lower is better), and in
+    score and success."""
+    rows = [r | {"label": label(r)} for r in rows]
+    values = (*(f"off_manifold_k{k}" for k in K_NEIGHBOURS), "validation_mse", "score", "success")
+    out = []
+    for value in values:
+        lower = value not in ("score", "success")
+        diffs = report.paired_differences(rows, "mip", value, by="label", lower_is_better=lower)
+        out += [d | {"comparison": "minus MIP"} for d in diffs]
+    return out
+
+
 def plot_off_manifold(summary, path) -> None:
-    labels = [s["method"] + (f" NFE {s['nfe']}" if s["nfe"] != "" else "") for s in summary]
+    """Bars of the off-manifold norm and validation MSE; the score (the paper's metric)
+    against each. The paper's numbers are not drawn: its norm is on Tool-Hang's actions in its
+    own units, not on our z-scored 16-step chunks (the CSV carries them beside ours)."""
+    labels = [label(s) for s in summary]
     fig, axes = report.figure(1, 4, figsize=(15, 3.4))
     value = f"off_manifold_k{K_HEADLINE}"
     report.bars(axes[0], labels, summary, value)
@@ -85,13 +108,13 @@ def plot_off_manifold(summary, path) -> None:
     report.bars(axes[1], labels, summary, "validation_mse")
     axes[1].set_title("validation MSE (held-out demonstrations)", fontsize=9)
     for ax, x in ((axes[2], value), (axes[3], "validation_mse")):
-        for s, label in zip(summary, labels, strict=True):
+        for s, name in zip(summary, labels, strict=True):
             ax.errorbar(
-                s[f"{x}_mean"], s["success_mean"], s["success_std"], s[f"{x}_std"], fmt="o", ms=4
+                s[f"{x}_mean"], s["score_mean"], s["score_std"], s[f"{x}_std"], fmt="o", ms=4
             )
-            ax.annotate(label, (s[f"{x}_mean"], s["success_mean"]), fontsize=6)
-        ax.set(xlabel=x.replace("_", " "), ylabel="closed-loop success")
+            ax.annotate(name, (s[f"{x}_mean"], s["score_mean"]), fontsize=6)
+        ax.set(xlabel=x.replace("_", " "), ylabel="closed-loop score (mean max)")
         ax.grid(alpha=0.3)
-    axes[2].set_title("success against off-manifold norm", fontsize=9)
-    axes[3].set_title("success against validation MSE", fontsize=9)
+    axes[2].set_title("score against off-manifold norm", fontsize=9)
+    axes[3].set_title("score against validation MSE", fontsize=9)
     report.save(fig, path)
