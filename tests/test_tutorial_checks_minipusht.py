@@ -42,3 +42,47 @@ def test_finite_difference_constant_check():
 
     with pytest.raises(AssertionError, match="max over perturbations"):
         checks.check_finite_difference_constant(mean_not_max)
+
+
+def _reference_rollout(policy, env, reset_seed, n_action, clip=True):
+    state, _ = env.reset(seed=reset_seed)
+    history = np.repeat(state[None], policy.config.n_obs, axis=0)
+    steps = 0
+    while True:
+        chunk = policy.predict(history[None])[0]
+        if clip:
+            chunk = np.clip(chunk, 0.0, 512.0)
+        for action in chunk[:n_action]:
+            state, _, terminated, truncated, _ = env.step(action)
+            steps += 1
+            history = np.concatenate([history[1:], state[None]])
+            if terminated or truncated:
+                return bool(terminated), steps
+
+
+def test_rollout_check_accepts_the_reference_and_rejects_unclipped_or_delegated_rollouts():
+    """The shipped seed-0 regression policy, three episodes each way (~10 s)."""
+    from minipusht import load_policy
+    from minipusht.policies.evaluation import evaluate
+
+    policy = load_policy("regression")
+    checks.check_rollout(_reference_rollout, policy)
+
+    def unclipped(policy, env, reset_seed, n_action):
+        return _reference_rollout(policy, env, reset_seed, n_action, clip=False)
+
+    with pytest.raises(AssertionError, match="clip every executed action"):
+        checks.check_rollout(unclipped, policy)
+
+    def delegated(policy, env, reset_seed, n_action):
+        r = evaluate(policy, 1, n_action=n_action, reset_seeds=[reset_seed], progress=False)
+        return bool(r["successes"][0]), int(r["steps"][0])
+
+    with pytest.raises(AssertionError, match="step the env you are given"):
+        checks.check_rollout(delegated, policy)
+
+    def replan_every_step(policy, env, reset_seed, n_action):
+        return _reference_rollout(policy, env, reset_seed, 1)
+
+    with pytest.raises(AssertionError, match="reset seed 11"):
+        checks.check_rollout(replan_every_step, policy)

@@ -36,29 +36,70 @@ def check_chunk_samples(student_chunk_samples) -> None:
         assert np.allclose(act, want_act), "act: actions t .. t + horizon - 1, last one repeated"
 
 
+class _Recorder(gym.Wrapper):
+    """The env a student's rollout is given: it records every action executed."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.actions = []
+
+    def step(self, action):
+        self.actions.append(np.array(action, dtype=float))
+        return self.env.step(action)
+
+
+class _Overshoot:
+    """``policy`` with every planned action pushed 3x as far from the table's centre, so that
+    many leave [0, 512]: a rollout that does not clip then executes other actions."""
+
+    def __init__(self, policy):
+        self._policy = policy
+
+    def __getattr__(self, name):
+        return getattr(self._policy, name)
+
+    def predict(self, *args, **kwargs):
+        return 256.0 + 3.0 * (self._policy.predict(*args, **kwargs) - 256.0)
+
+
 def check_rollout(student_rollout, policy) -> None:
     """``student_rollout(policy, env, reset_seed, n_action)`` -> ``(success, steps)`` for one
     closed-loop episode: re-plan every ``n_action`` steps from the last ``n_obs`` states, execute
     the first ``n_action`` actions of the chunk (clipped to [0, 512]), stop when the episode ends.
-    Compared with ``minipusht.policies.evaluation.evaluate`` on the same initial states
-    (``policy`` must be deterministic: regression or MIP)."""
-    env = gym.make(ENV_ID)
-    for reset_seed, n_action in ((11, 8), (12, 4)):
-        got = student_rollout(policy, env, reset_seed, n_action)
+    The actions it executes on ``env`` are compared one by one with those of
+    ``minipusht.policies.evaluation.evaluate`` on the same initial state, also for a policy whose
+    plans overshoot the table (``policy`` must be deterministic: regression or MIP)."""
+    cases = ((policy, 11, 8), (policy, 12, 4), (_Overshoot(policy), 13, 8))
+    for planner, reset_seed, n_action in cases:
+        env = _Recorder(gym.make(ENV_ID))
+        got = student_rollout(planner, env, reset_seed, n_action)
+        env.close()
         assert isinstance(got, tuple) and len(got) == 2, "return (success, steps)"
         success, steps = bool(got[0]), int(got[1])
-        want = evaluate(
-            policy, 1, seed=0, n_action=n_action, reset_seeds=[reset_seed], progress=False
-        )
-        want_steps = int(want["steps"][0])
+        assert env.actions, "step the env you are given (env.step), one action at a time"
+        assert steps == len(env.actions), "steps = the number of env.step calls"
         assert steps <= 300, "the episode is truncated at 300 steps"
-        assert steps == want_steps, (
+        executed = np.array(env.actions)
+        assert ((executed >= 0) & (executed <= 512)).all(), (
+            "clip every executed action to [0, 512]: the env does not, and a plan can leave the "
+            "table"
+        )
+        want = evaluate(
+            planner, 1, seed=0, n_action=n_action, reset_seeds=[reset_seed], progress=False,
+            trajectories=True,
+        )  # fmt: skip
+        want_actions = np.asarray(want["actions"][0])
+        assert steps == len(want_actions), (
             f"reset seed {reset_seed}, n_action {n_action}: {steps} steps, the library took "
-            f"{want_steps}; check the history update (append the newest state, drop the oldest) "
-            "and that you re-plan after n_action steps"
+            f"{len(want_actions)}; check the history update (append the newest state, drop the "
+            "oldest) and that you re-plan after n_action steps"
+        )
+        assert np.allclose(executed, want_actions, atol=1e-4), (
+            f"reset seed {reset_seed}, n_action {n_action}: the executed actions differ from the "
+            "library's; plan from the last n_obs states (oldest first) and execute the chunk's "
+            "first n_action actions in order"
         )
         assert success == bool(want["successes"][0]), "success = terminated (coverage > 0.95)"
-    env.close()
 
 
 def check_off_manifold_norm(student_off_manifold_norm) -> None:
