@@ -451,9 +451,32 @@ def test_nfe_paired_subtracts_nfe_one_per_method_and_seed():
             for n in (1, 2) for s in range(3)]  # fmt: skip
     rows += [{"method": "regression", "nfe": 1, "seed": s, "score": 0.9, "success": 0.5,
               "validation_mse": 0.02, "waypoints_in_t": 0.2} for s in range(3)]  # fmt: skip
-    out = {(d["method"], d["value"]): d for d in nfe.paired(rows)}
-    assert {m for m, _ in out} == {"mip"}
-    score = out["mip", "score"]
-    assert score["nfe"] == "2" and score["diff"] == pytest.approx(0.21)
-    assert score["verdict"] == "better" and out["mip", "validation_mse"]["verdict"] == "better"
-    assert out["mip", "success"]["verdict"] == "level"
+    rows += [r | {"nfe": 3, "score": r["score"] + 0.001 * (r["seed"] - 1)} for r in rows
+             if r["method"] == "mip" and r["nfe"] == 2]  # fmt: skip
+    out = {(d["method"], d["value"], d["nfe"], d["comparison"]): d for d in nfe.paired(rows)}
+    assert {m for m, *_ in out} == {"mip"}
+    score = out["mip", "score", "2", "minus NFE 1"]
+    assert score["baseline"] == "1" and score["diff"] == pytest.approx(0.21)
+    assert score["verdict"] == "better"
+    assert out["mip", "validation_mse", "2", "minus NFE 1"]["verdict"] == "better"
+    assert out["mip", "success", "2", "minus NFE 1"]["verdict"] == "level"
+    third = out["mip", "score", "3", "minus the NFE before"]  # 3 adds -0.001 / 0 / +0.001
+    assert third["baseline"] == "2" and third["verdict"] == "level"
+    assert out["mip", "score", "3", "minus NFE 1"]["diff"] == pytest.approx(0.21)
+
+
+def test_stabilise_paired_against_rr_and_against_no_perturbation():
+    """Hand-built rows: RR's score falls by 0.1 per unit of delta (with seed jitter), MIP's does
+    not move; MIP minus RR at delta 1 is +0.1, RR minus itself at delta 0 is -0.1 (worse)."""
+    from minipusht.studies import stabilise
+
+    rows = [{"method": m, "delta": d, "seed": s, "second_pass_mse": 0.02 + d,
+             "score": 0.9 - (0.1 * d if m == "residual_regression" else 0) + 0.001 * s * d}
+            for m in stabilise.TWO_PASS for d in stabilise.DELTAS for s in range(3)]  # fmt: skip
+    out = stabilise.paired(rows)
+    key = {(d["comparison"], d["method"], str(d["delta"]), d["value"]): d for d in out}
+    assert key["minus RR", "mip", "1.0", "score"]["diff"] == pytest.approx(0.1)
+    assert key["minus RR", "mip", "1.0", "score"]["verdict"] == "better"
+    assert key["minus delta 0", "residual_regression", "1.0", "score"]["verdict"] == "worse"
+    assert key["minus delta 0", "mip", "1.0", "score"]["diff"] == pytest.approx(0.001)
+    assert key["minus delta 0", "mip", "1.0", "second_pass_mse"]["verdict"] == "worse"

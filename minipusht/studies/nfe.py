@@ -98,16 +98,23 @@ def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=T
 
 
 def paired(rows: list[dict]) -> list[dict]:
-    """Paired by seed, per method: each NFE minus NFE 1 (C2: does iterating help?), for the
-    score, success, validation MSE (lower is better) and the waypoints inside the T."""
+    """Paired by seed, per method: each NFE minus NFE 1 (C2: does iterating help?) and minus
+    the NFE before it (where does it stop helping?), for the score, success, validation MSE
+    (lower is better) and the waypoints inside the T."""
     out = []
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r | {"nfe": str(r["nfe"])} for r in rows if r["method"] == method]
+        nfes = list(dict.fromkeys(r["nfe"] for r in mine))
         for value in ("score", "success", "validation_mse", "waypoints_in_t"):
-            diffs = report.paired_differences(
-                mine, "1", value, by="nfe", lower_is_better=value == "validation_mse"
-            )
+            lower = value == "validation_mse"
+            diffs = report.paired_differences(mine, "1", value, by="nfe", lower_is_better=lower)
             out += [d | {"method": method, "comparison": "minus NFE 1"} for d in diffs]
+            for before, after in zip(nfes[1:], nfes[2:], strict=False):
+                pair = [r for r in mine if r["nfe"] in (before, after)]
+                diffs = report.paired_differences(
+                    pair, before, value, by="nfe", lower_is_better=lower
+                )
+                out += [d | {"method": method, "comparison": "minus the NFE before"} for d in diffs]
     return out
 
 

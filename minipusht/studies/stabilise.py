@@ -115,24 +115,12 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     )
     report.write_csv(out_dir / "stabilise_runs.csv", rows)
     report.write_csv(out_dir / "stabilise.csv", summary)
-    paired = [  # MIP and TSD minus RR at each delta, paired by seed
-        {"delta": delta} | d
-        for delta in DELTAS
-        for value in ("score", "second_pass_mse")
-        for d in report.paired_differences(
-            [r for r in rows if r["delta"] == delta],
-            "residual_regression",
-            value,
-            by="method",
-            lower_is_better=value.endswith("mse"),
-        )  # fmt: skip
-    ]
-    report.write_csv(out_dir / "stabilise_paired.csv", paired)
+    report.write_csv(out_dir / "stabilise_paired.csv", paired(rows))
     fig, axes = report.figure(1, 3, figsize=(12, 3.4))
     for method in TWO_PASS:
         mine = [s for s in summary if s["method"] == method]
         d = [max(s["delta"], 0.02) for s in mine]  # delta = 0 drawn at the left edge
-        for ax, value in zip(axes, ("second_pass_mse", "success", "score"), strict=True):
+        for ax, value in zip(axes, ("second_pass_mse", "score", "success"), strict=True):
             line = ax.errorbar(
                 d,
                 [s[f"{value}_mean"] for s in mine],
@@ -148,8 +136,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         axes,
         (
             "MSE on validation demos (dotted: perturbed input)",
+            "mean max score (the paper's metric)",
             "closed-loop success",
-            "mean max score",
         ),
         strict=True,
     ):
@@ -160,3 +148,25 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     axes[0].set_yscale("log")
     report.save(fig, out_dir / "stabilise.png")
     return rows
+
+
+def paired(rows: list[dict]) -> list[dict]:
+    """Paired by seed: MIP and TSD minus RR at each delta ("minus RR"), and each method at each
+    delta minus itself unperturbed ("minus delta 0"), in score and second-pass MSE (lower is
+    better)."""
+    out = []
+    for value in ("score", "second_pass_mse"):
+        lower = value.endswith("mse")
+        for delta in DELTAS:
+            mine = [r for r in rows if r["delta"] == delta]
+            diffs = report.paired_differences(
+                mine, "residual_regression", value, by="method", lower_is_better=lower
+            )
+            out += [{"delta": delta} | d | {"comparison": "minus RR"} for d in diffs]
+        for method in TWO_PASS:
+            mine = [r | {"delta": str(r["delta"])} for r in rows if r["method"] == method]
+            diffs = report.paired_differences(
+                mine, str(DELTAS[0]), value, by="delta", lower_is_better=lower
+            )
+            out += [d | {"method": method, "comparison": "minus delta 0"} for d in diffs]
+    return out
