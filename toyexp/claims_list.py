@@ -116,10 +116,13 @@ CLAIMS = [
     ),
     Claim(
         "C2", "only MIP and flow improve with NFE (Tool-Hang)",
-        "P1 policies, 3 seeds, score: MIP 0.904 -> 0.972 (NFE 1 -> 2, every seed); flow 0.72 / "
-        "0.87 / 0.96 / 0.96 (NFE 1 / 3 / 9 / 20); SF flat (0.89); RR's second pass hurts (0.880 "
-        "-> 0.830, every seed).",
-        ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",), "**reproduced**",
+        "P1 policies, 3 seeds, paired, success: MIP's second pass +0.26 [+0.06, +0.46], flow 9 "
+        "steps vs 1 +0.59 [+0.28, +0.89], RR's second pass -0.07 [-0.14, -0.01], SF 3 steps vs 1 "
+        "+0.05 [+0.00, +0.10]. Score: MIP +0.068 [-0.008, +0.144] (higher in every seed), SF "
+        "level, flow level beyond 9 steps.",
+        ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",),
+        "**partly**: MIP and flow gain and RR loses (success); SF's score is flat but its success "
+        "at 3 steps edges up, and MIP's score gain is level at 3 seeds",
         ("minipusht/results/nfe.csv",), f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
     ),
     Claim(
@@ -143,11 +146,11 @@ CLAIMS = [
     Claim(
         "A1", "off-manifold norm: flow 0.032 < MIP 0.043 < regression 0.058",
         "100 demo states x 8 perturbations, k = 4 nearest training chunks, 3 seeds, P1 "
-        "policies: MIP 0.283 ≈ regression 0.286 < RR 0.296 < SF 0.302 < flow 0.451 (k = 2 and 8 "
-        "agree).",
+        "policies: MIP 0.283, regression 0.286, RR 0.296 (both level with MIP, paired), SF 0.302 "
+        "(+0.019 [+0.002, +0.035] vs MIP), flow 0.451 (+0.168 [+0.102, +0.235]).",
         ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: MIP below SF and RR; flow furthest, not closest, yet ahead of regression "
-        "in closed loop",
+        "**partly**: MIP closer than SF (Tool-Hang ordering), level with regression and RR; "
+        "flow furthest, not closest, yet ahead of regression in closed loop",
         ("minipusht/results/off_manifold.csv",),
         f"{PUSHT}#a1-a2-off-manifold-norm-and-validation-error-off_manifold",
     ),
