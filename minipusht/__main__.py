@@ -86,12 +86,10 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     from dataclasses import fields
 
     from minipusht.policies.chunk import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
-    from toyexp.objectives import OBJECTIVES
     from toyexp.objectives.flow import TIME_SAMPLINGS
     from toyexp.train import LR_SCHEDULES, PRECISIONS
 
     choices = {
-        "objective": list(OBJECTIVES),
         "loss": ["l2", "l1"],
         "obs": list(OBS_FEATURES),
         "cond": ["film", "concat"],
@@ -128,6 +126,8 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
             kind = int
         elif isinstance(default, float) or f.name in ("ema", "grad_clip"):
             kind = float
+        elif f.name == "objective":
+            kind = _objective_name  # the paper's, or one file added to toyexp/objectives/
         else:
             kind = str
         p.add_argument(
@@ -138,6 +138,18 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
             default=None,
             help=f"{helps.get(f.name, f.name.replace('_', ' '))} (default: {default})",
         )
+
+
+def _objective_name(name: str) -> str:
+    """``name`` if ``toyexp.objectives.get`` resolves it (the paper's objectives, a file added to
+    ``toyexp/objectives/`` or a dotted module path), else argparse's one-line error."""
+    from toyexp import objectives
+
+    try:
+        objectives.get(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
 
 
 def _train(args: argparse.Namespace) -> None:

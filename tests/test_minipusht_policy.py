@@ -179,7 +179,7 @@ def test_shipped_checkpoints_load_and_act():
         (["train", "--data", "nope"], "no dataset 'nope'"),
         (["eval", "--checkpoint", "nope.pt"], "no checkpoint file"),
         (["train", "--objective", "mip", "--variant", "x"], "mip has no variant 'x'"),
-        (["train", "--objective", "nope"], "invalid choice"),
+        (["train", "--objective", "nope"], "unknown objective 'nope'; valid: regression, flow"),
         (["collect", "--style", "lazy"], "invalid choice"),
         (
             ["train", "--device", "tpu", "--steps", "1"],
