@@ -136,3 +136,72 @@ def test_deterministic_trains_on_the_relabelled_data(tiny_zoo, tmp_path, monkeyp
     assert {p["data"] for p in paired} == {"original", "multimodal", "relabelled"}
     summary = read(tmp_path / "deterministic.csv")
     assert {s["label"]: s["paper_success"] for s in summary}["flow relabelled"] == "0.72"
+
+
+@pytest.fixture
+def few_validation(monkeypatch):
+    """Two held-out demonstrations instead of 20, for the studies that read validation error."""
+    from minipusht.policies import probe
+
+    monkeypatch.setattr(probe, "VALIDATION", ("deterministic", 2, 1000))
+
+
+def test_mean_action_pairs_each_noise_mode_with_gaussian(tiny_zoo, tmp_path):
+    from minipusht.studies import mean_action
+
+    mean_action.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    summary = read(tmp_path / "mean_action.csv")
+    assert [s["noise"] for s in summary] == list(mean_action.NOISE_MODES)
+    assert {"score_mean", "success_mean"} <= set(summary[0])
+    paired = read(tmp_path / "mean_action_paired.csv")
+    assert {p["noise"] for p in paired} == {"zero", "mean"} and {p["pairs"] for p in paired} == {
+        "2"
+    }
+    assert (tmp_path / "mean_action.png").exists()
+
+
+def test_nfe_rows_every_method_at_its_nfes_and_pairs_with_one_call(
+    tiny_zoo, few_validation, tmp_path
+):
+    from minipusht.studies import nfe
+
+    nfe.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    runs = read(tmp_path / "nfe_runs.csv")
+    want = {(m, str(n)) for m, counts in nfe.NFES.items() for n in counts}
+    assert {(r["method"], r["nfe"]) for r in runs} == want and len(runs) == 2 * len(want)
+    summary = read(tmp_path / "nfe.csv")
+    paper = {(s["method"], s["nfe"]): s["paper_tool_hang_success"] for s in summary}
+    assert paper["mip", "2"] == "0.74" and paper["flow", "20"] == ""
+    paired = read(tmp_path / "nfe_paired.csv")
+    assert {(p["method"], p["nfe"]) for p in paired if p["comparison"] == "minus NFE 1"} == {
+        (m, n) for m, n in want if n != "1"
+    }
+    assert {"nfe.png", "nfe_chunks.png"} <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_stabilise_pairs_against_rr_and_against_delta_zero(tiny_zoo, few_validation, tmp_path):
+    from minipusht.studies import stabilise
+
+    stabilise.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    runs = read(tmp_path / "stabilise_runs.csv")
+    assert len(runs) == 2 * len(stabilise.TWO_PASS) * len(stabilise.DELTAS)
+    paired = read(tmp_path / "stabilise_paired.csv")
+    kinds = {p["comparison"] for p in paired}
+    assert kinds == {"minus RR", "minus delta 0"}
+    assert {p["method"] for p in paired if p["comparison"] == "minus RR"} == {"mip", "tsd"}
+    assert (tmp_path / "stabilise.png").exists()
+
+
+def test_clusters_and_diversity_write_their_tables(tiny_zoo, tmp_path, monkeypatch):
+    from minipusht.studies import clusters, diversity
+
+    monkeypatch.setattr(clusters, "N_CLUSTER_STATES", 2)
+    monkeypatch.setattr(clusters, "N_SAMPLES", 16)
+    monkeypatch.setattr(clusters, "N_MC", 1)
+    clusters.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    written = {p.name for p in tmp_path.iterdir()}
+    assert {"clusters.csv", "clusters_runs.csv", "clusters_paired.csv", "clusters.png"} <= written
+    diversity.run(seeds=(0, 1), episodes=2, out_dir=tmp_path, progress=False)
+    runs = read(tmp_path / "diversity_runs.csv")
+    assert {r["method"] for r in runs} >= {"expert", "regression", "mip", "flow z=0", "flow z=N"}
+    assert (tmp_path / "diversity_paired.csv").exists() and (tmp_path / "diversity.png").exists()

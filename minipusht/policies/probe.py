@@ -121,7 +121,7 @@ def nearest(base: np.ndarray, query: np.ndarray, k: int, exclude=None) -> np.nda
         if exclude is not None:
             d[torch.as_tensor(exclude(rows))] = float("inf")
         out.append(d.topk(k, largest=False).indices.numpy())
-    return np.concatenate(out)
+    return np.concatenate(out) if out else np.zeros((0, k), dtype=np.int64)
 
 
 # A critical state's neighbours must be near in the world: mean agent distance (px), block

@@ -78,38 +78,12 @@ class PerturbedFirstPass:
         return self.policy.decode_chunks(second, history)
 
 
-@torch.no_grad()
 def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("stabilise", out_dir)
     entries = [e for s in seeds for e in needs(s)]
-    zoo.prepare(entries, jobs, progress)
-    val = probe.validation_demos(probe.Demos.of(entries[0].dataset))
-    histories = val.steps["histories"]
-    rows = []
-    for e in entries:
-        policy = zoo.load(e)
-        obs = policy.encode_history(histories)
-        for delta in DELTAS:
-            generator = torch.Generator().manual_seed(e.seed)
-            first, second = two_pass(policy, obs, delta, generator)
-            err_in = np.mean(
-                (val.encode_chunks(policy.decode_chunks(first, histories)) - val.chunks) ** 2
-            )
-            err_out = np.mean(
-                (val.encode_chunks(policy.decode_chunks(second, histories)) - val.chunks) ** 2
-            )
-            r = evaluate(PerturbedFirstPass(policy, delta), episodes, seed=0, progress=False)
-            rows.append(
-                {
-                    "method": e.config.objective,
-                    "delta": delta,
-                    "seed": e.seed,
-                    "first_pass_mse": round(float(err_in), 4),
-                    "second_pass_mse": round(float(err_out), 4),
-                    **report.outcome(r, episodes),
-                }
-            )
-            print(rows[-1], flush=True)
+    zoo.prepare(entries, jobs, progress)  # outside no_grad: what is missing trains here
+    with torch.no_grad():
+        rows = _measure(entries, episodes)
     summary = report.mean_std(
         rows, ("method", "delta"), ("first_pass_mse", "second_pass_mse", "success", "score")
     )
@@ -147,6 +121,39 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     axes[1].legend(fontsize=7)
     axes[0].set_yscale("log")
     report.save(fig, out_dir / "stabilise.png")
+    return rows
+
+
+def _measure(entries, episodes) -> list[dict]:
+    """One row per (entry, delta): offline first- and second-pass MSE on the validation demos
+    and the closed loop with the first pass perturbed."""
+    val = probe.validation_demos(probe.Demos.of(entries[0].dataset))
+    histories = val.steps["histories"]
+    rows = []
+    for e in entries:
+        policy = zoo.load(e)
+        obs = policy.encode_history(histories)
+        for delta in DELTAS:
+            generator = torch.Generator().manual_seed(e.seed)
+            first, second = two_pass(policy, obs, delta, generator)
+            err_in = np.mean(
+                (val.encode_chunks(policy.decode_chunks(first, histories)) - val.chunks) ** 2
+            )
+            err_out = np.mean(
+                (val.encode_chunks(policy.decode_chunks(second, histories)) - val.chunks) ** 2
+            )
+            r = evaluate(PerturbedFirstPass(policy, delta), episodes, seed=0, progress=False)
+            rows.append(
+                {
+                    "method": e.config.objective,
+                    "delta": delta,
+                    "seed": e.seed,
+                    "first_pass_mse": round(float(err_in), 4),
+                    "second_pass_mse": round(float(err_out), 4),
+                    **report.outcome(r, episodes),
+                }
+            )
+            print(rows[-1], flush=True)
     return rows
 
 
