@@ -16,6 +16,7 @@ __all__ = [
     "OUTPUTS_DIR",
     "RESULTS_DIR",
     "bars",
+    "bootstrap_mean_interval",
     "errorbar_lines",
     "figure",
     "mean_std",
@@ -25,6 +26,8 @@ __all__ = [
     "read_csv",
     "save",
     "success_se",
+    "wilson_interval",
+    "with_intervals",
     "write_csv",
 ]
 
@@ -41,6 +44,51 @@ def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> 
     for summary in out:
         several = summary["n"] > 1
         summary["error"] = "std over seeds" if several else "s.e. over episodes (1 seed)"
+    return out
+
+
+def bootstrap_mean_interval(
+    values, level: float = 0.95, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (one per seed): ``resamples``
+    resamples with replacement, drawn from ``numpy.random.default_rng(seed)``. With three seeds
+    it cannot be wider than their range; ``paired_differences``' t interval is the comparison
+    that sentences rest on. NaNs with fewer than two values."""
+    x = np.asarray(values, dtype=float)
+    if len(x) < 2:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), (resamples, len(x)))].mean(axis=1)
+    low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(low), float(high)
+
+
+def wilson_interval(successes: int, trials: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a success rate of ``successes`` out of ``trials`` episodes."""
+    from scipy import stats
+
+    z = float(stats.norm.ppf((1 + level) / 2))
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials**2)) / (1 + z * z / trials)
+    return float(centre - half), float(centre + half)
+
+
+def with_intervals(summary: list[dict], rows: list[dict], by: tuple[str, ...]) -> list[dict]:
+    """``summary`` (``mean_std`` of ``rows`` over ``by``) with 95% intervals: ``score_ci_low``
+    / ``score_ci_high`` (bootstrap over the group's seeds) and ``success_ci_low`` /
+    ``success_ci_high`` (Wilson, the group's episodes pooled over seeds; rows need
+    ``episodes``)."""
+    out = []
+    for s in summary:
+        members = [r for r in rows if all(str(r[k]) == str(s[k]) for k in by)]
+        low, high = bootstrap_mean_interval([float(r["score"]) for r in members])
+        trials = sum(int(r["episodes"]) for r in members)
+        wins = sum(round(float(r["success"]) * int(r["episodes"])) for r in members)
+        s_low, s_high = wilson_interval(wins, trials)
+        ci = {"score_ci_low": low, "score_ci_high": high,
+              "success_ci_low": s_low, "success_ci_high": s_high}  # fmt: skip
+        out.append(s | {k: round(v, 4) for k, v in ci.items()})
     return out
 
 
@@ -89,6 +137,7 @@ def outcome(result: dict, episodes: int) -> dict:
         "success": success,
         "success_se": success_se(success, episodes),
         "score": round(result["score"], 4),
+        "episodes": episodes,
     }
 
 

@@ -480,3 +480,25 @@ def test_stabilise_paired_against_rr_and_against_no_perturbation():
     assert key["minus delta 0", "residual_regression", "1.0", "score"]["verdict"] == "worse"
     assert key["minus delta 0", "mip", "1.0", "score"]["diff"] == pytest.approx(0.001)
     assert key["minus delta 0", "mip", "1.0", "second_pass_mse"]["verdict"] == "worse"
+
+
+def test_wilson_and_bootstrap_intervals():
+    """Wilson's interval for 5 of 10 is [0.237, 0.763] (the textbook value); for 0 of 100 it
+    starts at 0 and does not collapse. The bootstrap of three seeds lies within their range,
+    is the same for the same seed, and is a point for equal values."""
+    assert report.wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    low, high = report.wilson_interval(0, 100)
+    assert low == pytest.approx(0.0, abs=1e-12) and 0.02 < high < 0.05
+    interval = report.bootstrap_mean_interval([0.8, 0.9, 1.0])
+    assert 0.8 <= interval[0] < 0.9 < interval[1] <= 1.0
+    assert interval == report.bootstrap_mean_interval([0.8, 0.9, 1.0])
+    assert report.bootstrap_mean_interval([0.5, 0.5, 0.5]) == pytest.approx((0.5, 0.5))
+    rows = [{"m": "a", "seed": s, "score": 0.8 + 0.1 * s, "success": 0.5, "episodes": 10}
+            for s in range(3)]  # fmt: skip
+    (summary,) = report.with_intervals(
+        report.mean_std(rows, ("m",), ("score", "success")), rows, ("m",)
+    )
+    assert summary["success_ci_low"] == pytest.approx(
+        report.wilson_interval(15, 30)[0], abs=1e-4
+    )  # pooled over the three seeds' 30 episodes
+    assert summary["score_ci_low"] < summary["score_mean"] < summary["score_ci_high"]

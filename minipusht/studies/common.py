@@ -57,10 +57,11 @@ def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list
 
 
 def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]) -> list[dict]:
-    """``<name>_runs.csv`` (the rows) and ``<name>.csv`` (success and score, mean ± std per
-    group of ``by``) in ``out_dir``; returns the summary."""
+    """``<name>_runs.csv`` (the rows) and ``<name>.csv`` (score and success, mean ± std per
+    group of ``by``, and their 95% intervals: ``report.with_intervals``) in ``out_dir``;
+    returns the summary."""
     report.write_csv(out_dir / f"{name}_runs.csv", rows)
-    summary = report.mean_std(rows, by, ("success", "score"))
+    summary = report.with_intervals(report.mean_std(rows, by, ("score", "success")), rows, by)
     report.write_csv(out_dir / f"{name}.csv", summary)
     return summary
 
@@ -118,11 +119,18 @@ def outcome_bars(
 
 def horizon_lines(summary, path, title, methods, paper=None, paper_label="") -> None:
     """Score (the paper's metric) and success against the chunk length (``zoo.HORIZONS``), one
-    line per method; ``paper`` (horizon -> the paper's success rate, on the task ``paper_label``
-    names) drawn as hollow red circles on the success panel."""
+    mean ± std line per method over a shaded 95% interval (with several seeds); ``paper``
+    (horizon -> the paper's success rate, on the task ``paper_label`` names) drawn as hollow
+    red circles on the success panel."""
     fig, axes = report.figure(1, 2, figsize=(9, 3.4))
     for ax, value in zip(axes, ("score", "success"), strict=True):
-        report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
+        colors = report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
+        for method, color in colors.items():  # the 95% interval, shaded, with several seeds
+            mine = [s for s in summary if s["method"] == method]
+            if f"{value}_ci_low" in mine[0] and mine[0]["n"] > 1:
+                low = [s[f"{value}_ci_low"] for s in mine]
+                high = [s[f"{value}_ci_high"] for s in mine]
+                ax.fill_between([s["horizon"] for s in mine], low, high, color=color, alpha=0.15)
         ax.set(
             xscale="log",
             xticks=zoo.HORIZONS,
