@@ -9,32 +9,67 @@ from minipusht.policies.probe import off_manifold_norm
 from minipusht.studies.lipschitz import finite_difference_constant
 from tutorial.checks import minipusht as checks
 
+# --- reference answers, written from scratch as in tutorial/solutions/ -----------------------
+
+
+def chunk_samples(states, actions, n_obs, horizon):
+    steps = len(actions)
+    t = np.arange(steps)
+    past = np.clip(t[:, None] + np.arange(1 - n_obs, 1)[None, :], 0, steps - 1)
+    future = np.clip(t[:, None] + np.arange(horizon)[None, :], 0, steps - 1)
+    return states[past], actions[future]
+
+
+def own_off_manifold_norm(pred, neighbours):
+    out = []
+    for a, nb in zip(pred, neighbours, strict=True):
+        coef = np.linalg.lstsq(nb.T, a, rcond=None)[0]
+        out.append(np.linalg.norm(a - nb.T @ coef))
+    return np.array(out)
+
+
+def lipschitz_by_observation(a_nominal, a_pert, o_nominal, o_pert):
+    d_act = np.linalg.norm(a_pert - a_nominal[:, None], axis=-1)
+    d_obs = np.linalg.norm(o_pert - o_nominal[:, None], axis=-1)
+    return float((d_act / d_obs).max(axis=1).mean())
+
 
 def test_chunk_samples_check():
-    def reference(states, actions, n_obs, horizon):
-        return make_samples(
-            [(states, actions)],
-            TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute"),
-        )
-
-    checks.check_chunk_samples(reference)
+    checks.check_chunk_samples(chunk_samples)
 
     def newest_first(states, actions, n_obs, horizon):
-        obs, act = reference(states, actions, n_obs, horizon)
+        obs, act = chunk_samples(states, actions, n_obs, horizon)
         return obs[:, ::-1], act
 
     with pytest.raises(AssertionError, match="oldest first"):
         checks.check_chunk_samples(newest_first)
 
+    def delegated(states, actions, n_obs, horizon):
+        config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute")
+        return make_samples([(states, actions)], config)
+
+    with pytest.raises(AssertionError, match="uses the library"):
+        checks.check_chunk_samples(delegated)
+
 
 def test_off_manifold_norm_check():
-    checks.check_off_manifold_norm(off_manifold_norm)
+    checks.check_off_manifold_norm(own_off_manifold_norm)
     with pytest.raises(AssertionError, match="not nothing"):
         checks.check_off_manifold_norm(lambda pred, nb: np.linalg.norm(pred, axis=1))
+    with pytest.raises(AssertionError, match="uses the library"):
+        checks.check_off_manifold_norm(off_manifold_norm)
+
+    def imports_it(pred, nb):  # found at run time: the module's function is masked
+        from minipusht.policies import probe
+
+        return getattr(probe, "off_manifold" + "_norm")(pred, nb)
+
+    with pytest.raises(AssertionError, match="calls the library"):
+        checks.check_off_manifold_norm(imports_it)
 
 
 def test_finite_difference_constant_check():
-    checks.check_finite_difference_constant(finite_difference_constant)
+    checks.check_finite_difference_constant(lipschitz_by_observation)
 
     def mean_not_max(a, a_pert, o, o_pert):
         d = np.linalg.norm(a_pert - a[:, None], axis=-1)
@@ -42,6 +77,8 @@ def test_finite_difference_constant_check():
 
     with pytest.raises(AssertionError, match="max over perturbations"):
         checks.check_finite_difference_constant(mean_not_max)
+    with pytest.raises(AssertionError, match="uses the library"):
+        checks.check_finite_difference_constant(finite_difference_constant)
 
 
 def _reference_rollout(policy, env, reset_seed, n_action, clip=True):

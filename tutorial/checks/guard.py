@@ -10,6 +10,8 @@ lab check calls the answer through ``call_own``, which
   stub that raises, so that a delegation the first test missed still fails.
 
 The reference values a check compares with must be computed *outside* ``call_own``.
+``call_without`` does the same for any named library functions (the Push-T labs: the sample
+maker, the off-manifold norm, the finite-difference constant).
 """
 
 import types
@@ -93,3 +95,38 @@ def call_own(fn: Callable, *args: Any, what: str = "this") -> Any:
             f"{what} calls a library objective (toyexp.objectives ... loss/sample/integrate): "
             "write it from scratch with the network call net(obs, x, t) only"
         ) from None
+
+
+def call_without(fn: Callable, targets: list[tuple[str, str]], *args: Any, what: str) -> Any:
+    """``fn(*args)`` with each library function ``targets`` names, ``(module path, attribute)``,
+    replaced by a stub that raises; ``AssertionError`` if ``fn`` references one of them (or its
+    module) through its globals or closure, or calls one at run time."""
+    import importlib
+
+    modules = {path: importlib.import_module(path) for path, _ in targets}
+    banned = {id(getattr(modules[path], attr)) for path, attr in targets} | {
+        id(m) for m in modules.values()
+    }
+    code = getattr(fn, "__code__", None)
+    refs = [getattr(fn, "__name__", "it")] if id(fn) in banned else []  # the library's own
+    if code is not None:
+        refs += [n for n in sorted(_names(code)) if id(fn.__globals__.get(n, None)) in banned]
+        for name, cell in zip(code.co_freevars, fn.__closure__ or (), strict=False):
+            try:
+                if id(cell.cell_contents) in banned:
+                    refs.append(name)
+            except ValueError:  # an empty cell
+                continue
+    names = ", ".join(f"{path}.{attr}" for path, attr in targets)
+    assert not refs, f"{what} uses the library ({', '.join(refs)}): write it yourself, not {names}"
+
+    def blocked(*_args, **_kwargs):
+        raise Delegated("a library function was called")
+
+    try:
+        with ExitStack() as stack:
+            for path, attr in targets:
+                stack.enter_context(mock.patch.object(modules[path], attr, blocked))
+            return fn(*args)
+    except Delegated:
+        raise AssertionError(f"{what} calls the library ({names}): write it yourself") from None

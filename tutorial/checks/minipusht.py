@@ -7,6 +7,15 @@ from minipusht import ENV_ID
 from minipusht.policies.chunk import TrainConfig, make_samples
 from minipusht.policies.evaluation import evaluate
 
+from .guard import call_without
+
+MAKE_SAMPLES = [
+    ("minipusht.policies.chunk", "make_samples"),
+    ("minipusht.policies.chunk", "chunk_indices"),
+]
+OFF_MANIFOLD = [("minipusht.policies.probe", "off_manifold_norm")]
+FINITE_DIFFERENCE = [("minipusht.studies.lipschitz", "finite_difference_constant")]
+
 
 def _toy_episode(seed: int, steps: int):
     rng = np.random.default_rng(seed)
@@ -22,7 +31,8 @@ def check_chunk_samples(student_chunk_samples) -> None:
     action repeated past the end)."""
     for seed, steps, n_obs, horizon in ((0, 5, 2, 3), (1, 12, 3, 16), (2, 1, 2, 4)):
         states, actions = _toy_episode(seed, steps)
-        got = student_chunk_samples(states, actions, n_obs, horizon)
+        got = call_without(student_chunk_samples, MAKE_SAMPLES, states, actions, n_obs, horizon,
+                           what="chunk_samples")  # fmt: skip
         assert isinstance(got, tuple) and len(got) == 2, "return the pair (obs, act)"
         obs, act = (np.asarray(x) for x in got)
         config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute")
@@ -111,12 +121,16 @@ def check_off_manifold_norm(student_off_manifold_norm) -> None:
     for b, k, d in ((4, 3, 8), (6, 1, 5), (3, 4, 32)):
         neighbours = rng.normal(size=(b, k, d))
         pred = rng.normal(size=(b, d))
-        got = np.asarray(student_off_manifold_norm(pred, neighbours), dtype=float)
+        got = call_without(student_off_manifold_norm, OFF_MANIFOLD, pred, neighbours,
+                           what="off_manifold_norm")  # fmt: skip
+        got = np.asarray(got, dtype=float)
         assert got.shape == (b,), f"return one norm per prediction, shape ({b},), got {got.shape}"
         if np.allclose(got, np.linalg.norm(pred, axis=1)):
             raise AssertionError("subtract the projection onto the span, not nothing")
         inside = np.einsum("bk,bkd->bd", rng.normal(size=(b, k)), neighbours)
-        in_span = np.asarray(student_off_manifold_norm(inside, neighbours), dtype=float)
+        in_span = call_without(student_off_manifold_norm, OFF_MANIFOLD, inside, neighbours,
+                               what="off_manifold_norm")  # fmt: skip
+        in_span = np.asarray(in_span, dtype=float)
         assert np.allclose(in_span, 0, atol=1e-6), "a combination of the neighbours has norm 0"
         want = off_manifold_norm(pred, neighbours)
         assert np.allclose(got, want, rtol=1e-6), (
@@ -138,8 +152,8 @@ def check_finite_difference_constant(student_constant) -> None:
         rng.normal(size=(s, d)),
         rng.normal(size=(s, p, d)),
     )
-    got = float(student_constant(*args))
     want = finite_difference_constant(*args)
+    got = float(call_without(student_constant, FINITE_DIFFERENCE, *args, what="the constant"))
     a_nom, a_pert, o_nom, o_pert = args
     ratio = np.linalg.norm(a_pert - a_nom[:, None], axis=-1) / np.linalg.norm(
         o_pert - o_nom[:, None], axis=-1
@@ -152,5 +166,6 @@ def check_finite_difference_constant(student_constant) -> None:
     # A linear policy a = M o has constant ||M (o_i - o)|| / ||o_i - o|| <= ||M||_op.
     m = rng.normal(size=(a, d))
     o_nom, o_pert = args[2], args[3]
-    lin = float(student_constant(o_nom @ m.T, o_pert @ m.T, o_nom, o_pert))
+    linear = (o_nom @ m.T, o_pert @ m.T, o_nom, o_pert)
+    lin = float(call_without(student_constant, FINITE_DIFFERENCE, *linear, what="the constant"))
     assert lin <= np.linalg.norm(m, 2) + 1e-9, "a linear map's ratio cannot exceed its norm"
