@@ -115,3 +115,21 @@ def test_a_capstone_objective_trains_on_push_t_by_name(tmp_path, monkeypatch, ca
     assert policy.config.objective == "tutorial.solutions.mip3"
     result = evaluate(policy, 1, max_steps=4, progress=False)
     assert result["steps"][0] == 4 and 0 <= result["score"] <= 1
+
+
+def test_a_capstone_objective_joins_the_population_figure_by_name(tmp_path, monkeypatch):
+    """``python -m toyexp.population --objectives <dotted path>`` at a tiny budget: the
+    reference answer is measured beside regression, flow and MIP; a bad name exits 2."""
+    from toyexp import population
+
+    tiny = population.Config(n_train=64, steps=5, n_samples=20)
+    monkeypatch.setattr(population, "Config", lambda: tiny)
+    population.main(["--objectives", "tutorial.solutions.mip3", "--out", str(tmp_path)])
+    rows = (tmp_path / "population_custom.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == [
+        "regression", "flow", "mip", "tutorial.solutions.mip3",
+    ]  # fmt: skip
+    assert (tmp_path / "population_custom.png").exists()
+    with pytest.raises(SystemExit) as exc:
+        population.main(["--objectives", "no_such_objective", "--out", str(tmp_path)])
+    assert exc.value.code == 2

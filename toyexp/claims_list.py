@@ -6,7 +6,7 @@ from toyexp.claims import Claim
 
 TOY = "toyexp/results/README.md"
 PUSHT = "minipusht/results/README.md"
-POP = "python -m toyexp.population"
+POP = "python -m toyexp.population --out toyexp/results"
 STALE = "previous physics and undertrained policies, rerun pending"
 
 CLAIMS = [
@@ -274,7 +274,7 @@ CLAIMS = [
         "calls: MIP 0.972, LMD 0.867 (-0.105 [-0.140, -0.070]), CTM 0.712, MeanFlow 0.701, flow "
         "0.767; flow at 9 steps 0.963 (level). CTM end to end 2.25x MIP's training time (bench).",
         ("python -m toyexp --shortcuts --sequential --jobs 1",
-         "python -m toyexp.population --shortcuts",
+         "python -m toyexp.population --shortcuts --out toyexp/results",
          "python -m minipusht shortcuts --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** on the toy tasks and on Push-T (every shortcut policy below MIP, paired)",
         ("toyexp/results/shortcuts/shortcuts.csv", "minipusht/results/shortcuts.csv"),

@@ -1,6 +1,7 @@
 """Population optima of every objective on two 1-D conditional toys (claims T1-T4).
 
-    python -m toyexp.population [--seed 0] [--out toyexp/results] [--shortcuts]
+    python -m toyexp.population [--seed 0] [--shortcuts] [--objectives NAME ...]
+    python -m toyexp.population --out toyexp/results   # the committed population.csv / .png
 
 Toys (o ~ U[-1, 1], N = 4096 training pairs):
 
@@ -138,9 +139,11 @@ def _sample(module, net, obs, generator, hparams, **kwargs) -> torch.Tensor:
 
 
 def measure(label: str, config: Config = Config(), seed: int = 0, unimodal: bool = True) -> dict:
-    """Train one row of ``RUNS`` (or ``SHORTCUT_RUNS``) on both toys (``unimodal=False``: on the
+    """Train one row of ``RUNS`` (or ``SHORTCUT_RUNS``, or any objective ``objectives.get``
+    resolves, with its defaults) on both toys (``unimodal=False``: on the
     bimodal one only, ``unimodal_err`` NaN) and return its measurements."""
-    _, name, hparams = next(run for run in RUNS + SHORTCUT_RUNS if run[0] == label)
+    tables = RUNS + SHORTCUT_RUNS
+    _, name, hparams = next((r for r in tables if r[0] == label), (label, label, {}))
     module = objectives.get(name)
     data_gen = torch.Generator().manual_seed(seed)
     grid = torch.tensor(GRID)[:, None]
@@ -213,6 +216,15 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _objective_name(name: str) -> str:
+    """``name`` if ``objectives.get`` resolves it, else argparse's one-line error (exit 2)."""
+    try:
+        objectives.get(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.population",
@@ -220,7 +232,20 @@ def main(argv: list[str] | None = None) -> None:
         "(claims T1-T4). Prints a table and writes population.csv and population.png.",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed for data, init and noise")
-    parser.add_argument("--out", type=Path, default=Path("toyexp/results"), help="output dir")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("outputs/toyexp"),
+        help="output dir (default outputs/toyexp; the committed results: --out toyexp/results)",
+    )
+    parser.add_argument(
+        "--objectives",
+        nargs="+",
+        type=_objective_name,
+        default=None,
+        help="measure these objectives (a file added to toyexp/objectives/, or a dotted module "
+        "path) beside regression, flow and MIP; writes population_custom.csv and .png",
+    )
     parser.add_argument(
         "--shortcuts",
         action="store_true",
@@ -232,6 +257,9 @@ def main(argv: list[str] | None = None) -> None:
     start = time.time()
     runs, config = (SHORTCUT_RUNS, SHORTCUT_CONFIG) if args.shortcuts else (RUNS, Config())
     stem = "population_shortcuts" if args.shortcuts else "population"
+    if args.objectives:
+        runs = [(n, n, {}) for n in dict.fromkeys(["regression", "flow", "mip", *args.objectives])]
+        stem = "population_custom"
     rows = [measure(label, config, args.seed) for label, _, _ in tqdm(runs, desc="objectives")]
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{stem}.csv"
