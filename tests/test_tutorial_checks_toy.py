@@ -101,3 +101,30 @@ def test_untouched_stub_is_reported_not_failed(capsys):
 
     assert run(expressivity.check_band_mse, stub) is False
     assert "not attempted" in capsys.readouterr().out
+
+
+def _lie_error_through_evaluate(pred, axes):
+    from toyexp.tasks import lie
+
+    return lie.per_component(pred, None)  # never reached: the library is masked
+
+
+DELEGATED = [
+    (expressivity.check_empirical_lipschitz, "sin_inverse.lipschitz"),
+    (manifold.check_residual_fraction, "_common.residual_ratio"),
+    (manifold.check_span_projector, "projection.span_projector"),
+    (manifold.check_lie_projection_error, _lie_error_through_evaluate),
+]
+
+
+@pytest.mark.parametrize("check, answer", DELEGATED)
+def test_check_rejects_an_answer_that_calls_the_library(check, answer):
+    """The library's own function, or an answer that calls it at run time, fails the check
+    with a message saying so (the labs are to be written, not looked up)."""
+    import importlib
+
+    if isinstance(answer, str):
+        module, name = answer.rsplit(".", 1)
+        answer = getattr(importlib.import_module(f"toyexp.tasks.{module}"), name)
+    with pytest.raises(AssertionError, match="the library"):
+        check(answer)

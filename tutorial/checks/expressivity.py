@@ -10,6 +10,11 @@ import torch
 
 from toyexp.tasks import sin_inverse
 
+from .guard import call_without
+
+BANDS = [("toyexp.tasks.sin_inverse", "evaluate"), ("toyexp.tasks.sin_inverse", "bands")]
+GRID_SLOPE = [("toyexp.tasks.sin_inverse", "lipschitz")]
+
 
 def _data():
     return sin_inverse.make_data(0)
@@ -22,12 +27,12 @@ def check_band_mse(band_mse) -> None:
     gen = torch.Generator().manual_seed(3)
     pred = 0.3 * torch.randn(data.eval_act.shape, generator=gen)
     reference = sin_inverse.evaluate(pred, data)
-    got_high = float(band_mse(pred, data, 0.0, 0.1))
+    got_high = float(call_without(band_mse, BANDS, pred, data, 0.0, 0.1, what="band_mse"))
     assert math.isclose(got_high, reference["mse_high"], rel_tol=1e-4), (
         f"band_mse(pred, data, 0, 0.1) = {got_high:.5f}, expected {reference['mse_high']:.5f}. "
         "Select the points with |x| < 0.1 (data.eval_obs), then average (pred - truth)^2."
     )
-    got_smooth = float(band_mse(pred, data, 0.3, math.inf))
+    got_smooth = float(call_without(band_mse, BANDS, pred, data, 0.3, math.inf, what="band_mse"))
     assert math.isclose(got_smooth, reference["mse_smooth"], rel_tol=1e-4), (
         f"band_mse(pred, data, 0.3, inf) = {got_smooth:.5f}, expected "
         f"{reference['mse_smooth']:.5f}. Is the band low <= |x| < high, on the absolute value?"
@@ -40,14 +45,15 @@ def check_empirical_lipschitz(empirical_lipschitz) -> None:
     x = torch.linspace(-1, 1, 11).reshape(-1, 1)
     y = torch.zeros_like(x)
     y[6] = 0.5  # a spike of height 0.5 over spacing 0.2: slope 2.5 either side
-    got = float(empirical_lipschitz(y, x))
+    got = float(call_without(empirical_lipschitz, GRID_SLOPE, y, x, what="empirical_lipschitz"))
     assert math.isclose(got, 2.5, rel_tol=1e-5), (
         f"a spike of 0.5 on a grid of spacing 0.2 has slope 2.5, got {got:.4f}. "
         "Use |y[k+1] - y[k]| / |x[k+1] - x[k]| and take the maximum."
     )
     data = _data()
     want = sin_inverse.lipschitz(data.eval_act, data.eval_obs)
-    got = float(empirical_lipschitz(data.eval_act, data.eval_obs))
+    args = (data.eval_act, data.eval_obs)
+    got = float(call_without(empirical_lipschitz, GRID_SLOPE, *args, what="empirical_lipschitz"))
     assert math.isclose(got, want, rel_tol=1e-4), (
         f"on the truth sin(1/x) the grid slope is {want:.1f}, got {got:.1f}"
     )

@@ -11,6 +11,11 @@ import scipy.integrate
 
 from theory import lipschitz_bound as lb
 
+from .guard import call_without
+
+RATE = [("theory.lipschitz_bound", "contraction_rate")]
+LOG_NORM = [("theory.lipschitz_bound", "log_norm")]
+
 
 def _inputs(seed: int, n: int = 50) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
@@ -36,7 +41,9 @@ def check_trig_contraction_rate(contraction_rate: Callable[[float, float], float
     kappas, ts = _inputs(0)
     ts = np.clip(ts, 0.01, 0.99)
     for k, t in zip(kappas, ts, strict=True):
-        got = float(contraction_rate(float(k), float(t)))
+        got = float(
+            call_without(contraction_rate, RATE, float(k), float(t), what="contraction_rate")
+        )
         al, dal, be, dbe = trig(t)
         var = 1 / k
         # b*_t(x) = E[dal a0 + dbe a1 | I_t = x], affine in x: slope Cov(dI, I) / Var(I)
@@ -97,7 +104,7 @@ def check_log_norm(log_norm: Callable[[np.ndarray], float]) -> None:
     for d in (1, 2, 3, 5):
         for _ in range(10):
             a = rng.standard_normal((d, d)) * rng.uniform(0.1, 3.0)
-            got = float(log_norm(a))
+            got = float(call_without(log_norm, LOG_NORM, a, what="log_norm"))
             want = float(lb.log_norm(a))
             hint = ""
             if np.isclose(got, float(lb.op_norm(a))):

@@ -9,12 +9,19 @@ import torch
 from toyexp.tasks import lie, projection
 from toyexp.tasks._common import residual_ratio
 
+from .guard import call_without
+
+RESIDUAL = [("toyexp.tasks._common", "residual_ratio")]
+SPAN = [("toyexp.tasks.projection", "span_projector")]
+LIE = [("toyexp.tasks.lie", "evaluate"), ("toyexp.tasks.lie", "per_component")]
+
 
 def check_residual_fraction(residual_fraction) -> None:
     """``residual_fraction(v (M, d), P (d, d)) -> (M,)``: ||(I - P) v|| / ||v|| per row."""
     p = torch.diag(torch.tensor([1.0, 1.0, 0.0, 0.0]))
     easy = torch.tensor([[3.0, 4.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 1.0]])
-    got = torch.as_tensor(residual_fraction(easy, p)).double().flatten()
+    got = call_without(residual_fraction, RESIDUAL, easy, p, what="residual_fraction")
+    got = torch.as_tensor(got).double().flatten()
     want = torch.tensor([0.0, 1.0, 2**-0.5], dtype=torch.float64)
     assert got.shape == want.shape, f"expected one value per row ({len(want)}), got {got.shape}"
     assert torch.allclose(got, want, atol=1e-6), (
@@ -25,7 +32,8 @@ def check_residual_fraction(residual_fraction) -> None:
     gen = torch.Generator().manual_seed(1)
     v = torch.randn(50, 8, generator=gen)
     p = data.info["projectors"][3].float()
-    got = torch.as_tensor(residual_fraction(v, p)).double().flatten()
+    got = call_without(residual_fraction, RESIDUAL, v, p, what="residual_fraction")
+    got = torch.as_tensor(got).double().flatten()
     assert torch.allclose(got, residual_ratio(v, p), atol=1e-5), "mismatch on random vectors"
 
 
@@ -34,7 +42,8 @@ def check_span_projector(span_projector) -> None:
     span(P1) + span(P2)."""
     data = projection.make_data(0)
     first, second = data.info["projectors"][4], data.info["projectors"][5]
-    got = torch.as_tensor(span_projector(first, second, 6)).double()
+    got = call_without(span_projector, SPAN, first, second, 6, what="span_projector")
+    got = torch.as_tensor(got).double()
     want = projection.span_projector(first, second, 6)
     assert got.shape == want.shape, f"expected a {tuple(want.shape)} matrix, got {tuple(got.shape)}"
     assert torch.allclose(got @ got, got, atol=1e-6), "a projector satisfies P @ P = P"
@@ -52,14 +61,15 @@ def check_lie_projection_error(lie_projection_error) -> None:
     axes = data.info["axes"].float()
     gen = torch.Generator().manual_seed(2)
     pred = data.eval_act + 0.3 * torch.randn(data.eval_act.shape, generator=gen)
-    got = torch.as_tensor(lie_projection_error(pred, axes)).double()
+    got = call_without(lie_projection_error, LIE, pred, axes, what="lie_projection_error")
+    got = torch.as_tensor(got).double()
     assert got.shape == pred.shape[:2], f"expected shape {tuple(pred.shape[:2])}, got {got.shape}"
     want_mean = lie.evaluate(pred, data)["proj_mean"]
     assert abs(got.mean().item() - want_mean) < 1e-5, (
         f"mean projection error {got.mean().item():.5f}, expected {want_mean:.5f}. Remove the "
         "component along the axis, (pred . u) u, and divide the rest's norm by ||pred||."
     )
-    sign_flipped = lie_projection_error(-pred, axes)
+    sign_flipped = call_without(lie_projection_error, LIE, -pred, axes, what="lie_projection_error")
     assert torch.allclose(torch.as_tensor(sign_flipped).double(), got, atol=1e-6), (
         "the projection error must not depend on the sign of the prediction"
     )
@@ -71,7 +81,7 @@ def check_report_cosine_of_truth(report_cosine_of_truth) -> None:
     for config in ("resolvable", "report"):
         data = lie.make_data(0, lie.CONFIGS[config])
         want = lie.evaluate(data.eval_act, data)["cos_axis"]
-        got = float(report_cosine_of_truth(data))
+        got = float(call_without(report_cosine_of_truth, LIE, data, what="report_cosine_of_truth"))
         assert abs(got - want) < 1e-4, (
             f"[{config}] got {got:.4f}, expected {want:.4f}. The true component is w_i(c) u_i(c): "
             "its cosine with u_i is +1 or -1 depending on the sign of w_i(c)."

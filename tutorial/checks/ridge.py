@@ -10,6 +10,10 @@ import numpy as np
 
 from theory import ridge_surrogate as rs
 
+from .guard import call_without
+
+SOLVE = [("theory.ridge_surrogate", "solve_ridge"), ("theory.ridge_surrogate", "ridge_population")]
+
 
 def check_solve_ridge(
     solve_ridge: Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, np.ndarray]],
@@ -21,7 +25,8 @@ def check_solve_ridge(
         sigma_x, sigma_ax = rs.population_moments(p)
         lam = float(rng.uniform(0.1, 2.0))
         for penalty in ("B", "C"):
-            b, c = solve_ridge(sigma_x, sigma_ax, lam, penalty)
+            args = (sigma_x, sigma_ax, lam, penalty)
+            b, c = call_without(solve_ridge, SOLVE, *args, what="solve_ridge")
             b_ref, c_ref = rs.solve_ridge(sigma_x, sigma_ax, lam, penalty)
             assert np.shape(b) == (d, d) and np.shape(c) == (d, d), "B and C are (d, d)"
             other = "C" if penalty == "B" else "B"
