@@ -147,6 +147,13 @@ def test_components_check():
     with pytest.raises(AssertionError, match="missing"):
         taxonomy.check_components(lambda: {k: truth[k] for k in ("residual_regression",)})
 
+    def looked_up():  # reads the library's COMPONENTS instead of applying the definitions
+        out = {k: truth[k] for k in ("noisy_obs_regression", "three_pass_rr")}
+        return out | {n: dict(objectives.get(n).COMPONENTS) for n in taxonomy.LIBRARY_NAMES}
+
+    with pytest.raises(AssertionError, match="calls the library"):
+        taxonomy.check_components(looked_up)
+
 
 # --- notebook 01: the flow-matching lab -----------------------------------------------------
 

@@ -97,10 +97,20 @@ def call_own(fn: Callable, *args: Any, what: str = "this") -> Any:
         ) from None
 
 
+class _Blocked(dict):
+    """A stand-in for a library value (not a function): reading it raises ``Delegated``."""
+
+    def _read(self, *_args, **_kwargs):
+        raise Delegated("a library value was read")
+
+    __getitem__ = __iter__ = __len__ = __contains__ = keys = items = values = get = _read
+
+
 def call_without(fn: Callable, targets: list[tuple[str, str]], *args: Any, what: str) -> Any:
-    """``fn(*args)`` with each library function ``targets`` names, ``(module path, attribute)``,
-    replaced by a stub that raises; ``AssertionError`` if ``fn`` references one of them (or its
-    module) through its globals or closure, or calls one at run time."""
+    """``fn(*args)`` with each library function (or value) ``targets`` names, ``(module path,
+    attribute)``, replaced by a stand-in that raises when called (or read); ``AssertionError``
+    if ``fn`` references one of them (or its module) through its globals or closure, or calls
+    one at run time."""
     import importlib
 
     modules = {path: importlib.import_module(path) for path, _ in targets}
@@ -126,7 +136,9 @@ def call_without(fn: Callable, targets: list[tuple[str, str]], *args: Any, what:
     try:
         with ExitStack() as stack:
             for path, attr in targets:
-                stack.enter_context(mock.patch.object(modules[path], attr, blocked))
+                value = getattr(modules[path], attr)
+                stand_in = blocked if callable(value) else _Blocked()  # e.g. a COMPONENTS dict
+                stack.enter_context(mock.patch.object(modules[path], attr, stand_in))
             return fn(*args)
     except Delegated:
         raise AssertionError(f"{what} calls the library ({names}): write it yourself") from None

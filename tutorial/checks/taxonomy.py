@@ -4,7 +4,9 @@ import torch
 
 from toyexp import nets, objectives
 
-from .guard import call_own
+from .guard import call_own, call_without
+
+LIBRARY_NAMES = ("residual_regression", "mip_nosup")  # the exercise's two library objectives
 
 
 def _batch(seed: int):
@@ -79,7 +81,8 @@ def check_components(student_components) -> None:
     """``student_components()`` returns the three components of ``residual_regression``,
     ``mip_nosup`` and the notebook's ``noisy_obs_regression`` and ``three_pass_rr``, keyed by
     objective name."""
-    answer = student_components()
+    library = [(f"toyexp.objectives.{name}", "COMPONENTS") for name in LIBRARY_NAMES]
+    answer = call_without(student_components, library, what="components()")
     for name in ("residual_regression", "mip_nosup", "noisy_obs_regression", "three_pass_rr"):
         assert name in answer, f"missing {name!r}"
         truth = _truth(name)
