@@ -39,12 +39,15 @@ OUTPUTS_DIR = Path(__file__).resolve().parent.parent / "outputs" / "minipusht"
 
 def mean_std(rows: list[dict], by: tuple[str, ...], values: tuple[str, ...]) -> list[dict]:
     """``records.mean_std`` to 4 digits (a one-seed group takes its ``<value>_se`` as std),
-    with ``error`` saying which spread the std is."""
+    with ``error`` saying which spread the std is, and the 95% intervals of ``with_intervals``
+    where ``values`` hold the score and success of closed-loop rows that record their
+    ``episodes``."""
     out = records.mean_std(rows, by, values, digits=4)
     for summary in out:
         several = summary["n"] > 1
         summary["error"] = "std over seeds" if several else "s.e. over episodes (1 seed)"
-    return out
+    closed_loop = {"score", "success"} <= set(values) and all("episodes" in r for r in rows)
+    return with_intervals(out, rows, by) if closed_loop and rows else out
 
 
 def bootstrap_mean_interval(

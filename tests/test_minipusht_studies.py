@@ -495,9 +495,7 @@ def test_wilson_and_bootstrap_intervals():
     assert report.bootstrap_mean_interval([0.5, 0.5, 0.5]) == pytest.approx((0.5, 0.5))
     rows = [{"m": "a", "seed": s, "score": 0.8 + 0.1 * s, "success": 0.5, "episodes": 10}
             for s in range(3)]  # fmt: skip
-    (summary,) = report.with_intervals(
-        report.mean_std(rows, ("m",), ("score", "success")), rows, ("m",)
-    )
+    (summary,) = report.mean_std(rows, ("m",), ("score", "success"))  # adds the intervals
     assert summary["success_ci_low"] == pytest.approx(
         report.wilson_interval(15, 30)[0], abs=1e-4
     )  # pooled over the three seeds' 30 episodes

@@ -61,7 +61,7 @@ def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]
     group of ``by``, and their 95% intervals: ``report.with_intervals``) in ``out_dir``;
     returns the summary."""
     report.write_csv(out_dir / f"{name}_runs.csv", rows)
-    summary = report.with_intervals(report.mean_std(rows, by, ("score", "success")), rows, by)
+    summary = report.mean_std(rows, by, ("score", "success"))
     report.write_csv(out_dir / f"{name}.csv", summary)
     return summary
 
