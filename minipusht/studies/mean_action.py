@@ -45,20 +45,20 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
                 }
             )
             print(rows[-1], flush=True)
-    summary = report.mean_std(rows, ("noise",), ("success", "score"))
+    summary = report.mean_std(rows, ("noise",), ("score", "success"))
     for s in summary:
         s["paper_score"] = PAPER[s["noise"]]
     report.write_csv(out_dir / "mean_action_runs.csv", rows)
     report.write_csv(out_dir / "mean_action.csv", summary)
     common.write_paired(rows, "gaussian", "noise", out_dir / "mean_action_paired.csv")
     fig, axes = report.figure(1, 2, figsize=(8, 3.2), sharey=True)
-    for ax, value in zip(axes, ("success", "score"), strict=True):
+    for ax, value in zip(axes, ("score", "success"), strict=True):
         report.bars(ax, list(NOISE_MODES), summary, value, rows, "noise")
         ax.set_title(f"flow, 9 Euler steps: {value}", fontsize=9)
-    report.paper_marks(
-        axes[1], [(i, PAPER[n]) for i, n in enumerate(NOISE_MODES)], "paper (Push-T)"
+    report.paper_marks(  # the paper's Push-T numbers are scores
+        axes[0], [(i, PAPER[n]) for i, n in enumerate(NOISE_MODES)], "paper (Push-T)"
     )
-    axes[1].legend(fontsize=7, loc="lower right")
+    axes[0].legend(fontsize=7, loc="lower right")
     axes[0].set_ylim(0, 1.05)
     report.save(fig, out_dir / "mean_action.png")
     return rows
