@@ -86,6 +86,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     from dataclasses import fields
 
     from minipusht.policies.chunk import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
+    from toyexp import objectives
     from toyexp.objectives.flow import TIME_SAMPLINGS
     from toyexp.train import LR_SCHEDULES, PRECISIONS
 
@@ -127,7 +128,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         elif isinstance(default, float) or f.name in ("ema", "grad_clip"):
             kind = float
         elif f.name == "objective":
-            kind = _objective_name  # the paper's, or one file added to toyexp/objectives/
+            kind = objectives.argument  # the paper's, or one file added to toyexp/objectives/
         else:
             kind = str
         p.add_argument(
@@ -138,18 +139,6 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
             default=None,
             help=f"{helps.get(f.name, f.name.replace('_', ' '))} (default: {default})",
         )
-
-
-def _objective_name(name: str) -> str:
-    """``name`` if ``toyexp.objectives.get`` resolves it (the paper's objectives, a file added to
-    ``toyexp/objectives/`` or a dotted module path), else argparse's one-line error."""
-    from toyexp import objectives
-
-    try:
-        objectives.get(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return name
 
 
 def _train(args: argparse.Namespace) -> None:

@@ -216,15 +216,6 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def _objective_name(name: str) -> str:
-    """``name`` if ``objectives.get`` resolves it, else argparse's one-line error (exit 2)."""
-    try:
-        objectives.get(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return name
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.population",
@@ -241,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--objectives",
         nargs="+",
-        type=_objective_name,
+        type=objectives.argument,
         default=None,
         help="measure these objectives (a file added to toyexp/objectives/, or a dotted module "
         "path) beside regression, flow and MIP; writes population_custom.csv and .png",

@@ -110,3 +110,15 @@ def get(name: str | ModuleType) -> ModuleType:
             raise ValueError(f"unknown objective {name!r}; valid: {', '.join(names())}")
         LOADED[name] = _load(name)
     return LOADED[name]
+
+
+def argument(name: str) -> str:
+    """``name`` if ``get`` resolves it, else ``argparse.ArgumentTypeError`` with ``get``'s
+    one-line message (valid choices listed): the ``type=`` of every command-line objective."""
+    import argparse
+
+    try:
+        get(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
