@@ -43,24 +43,29 @@ def _names(code: types.CodeType) -> set[str]:
     return names
 
 
-def library_references(fn: Callable) -> list[str]:
-    """The names through which ``fn`` (globals used by its code, or its closure) reaches
-    ``toyexp.objectives``."""
+def references(fn: Callable, matches: Callable[[Any], bool]) -> list[str]:
+    """The names through which ``fn`` (globals used by its code, or its closure) reaches an
+    object for which ``matches`` is true."""
     code = getattr(fn, "__code__", None)
     if code is None:
         return []
     found = [
         name
         for name in sorted(_names(code))
-        if name in getattr(fn, "__globals__", {}) and _from_library(fn.__globals__[name])
+        if name in getattr(fn, "__globals__", {}) and matches(fn.__globals__[name])
     ]
     for name, cell in zip(code.co_freevars, fn.__closure__ or (), strict=False):
         try:
-            if _from_library(cell.cell_contents):
+            if matches(cell.cell_contents):
                 found.append(name)
         except ValueError:  # an empty cell
             continue
     return found
+
+
+def library_references(fn: Callable) -> list[str]:
+    """The names through which ``fn`` reaches ``toyexp.objectives``."""
+    return references(fn, _from_library)
 
 
 @contextmanager
@@ -117,16 +122,8 @@ def call_without(fn: Callable, targets: list[tuple[str, str]], *args: Any, what:
     banned = {id(getattr(modules[path], attr)) for path, attr in targets} | {
         id(m) for m in modules.values()
     }
-    code = getattr(fn, "__code__", None)
     refs = [getattr(fn, "__name__", "it")] if id(fn) in banned else []  # the library's own
-    if code is not None:
-        refs += [n for n in sorted(_names(code)) if id(fn.__globals__.get(n, None)) in banned]
-        for name, cell in zip(code.co_freevars, fn.__closure__ or (), strict=False):
-            try:
-                if id(cell.cell_contents) in banned:
-                    refs.append(name)
-            except ValueError:  # an empty cell
-                continue
+    refs += references(fn, lambda obj: id(obj) in banned)
     names = ", ".join(f"{path}.{attr}" for path, attr in targets)
     assert not refs, f"{what} uses the library ({', '.join(refs)}): write it yourself, not {names}"
 
