@@ -224,8 +224,17 @@ def _zoo(args: argparse.Namespace) -> None:
     names = args.study or studies.with_zoo()
     entries = list(dict.fromkeys(e for s in names for e in studies.needs(s, tuple(args.seeds))))
     if args.list:
-        for e in entries:
-            print(f"{'cached ' if zoo.is_cached(e) else 'missing'}  {e.label}")
+        seconds = [zoo.train_seconds(e) for e in entries]
+        for e, t in zip(entries, seconds, strict=True):
+            print(
+                f"missing            {e.label}"
+                if t is None
+                else f"cached  {t / 60:5.1f} min  {e.label}"
+            )
+        done = [t for t in seconds if t is not None]
+        hours = sum(done) / 3600
+        print(f"{len(done)} cached, {len(entries) - len(done)} missing; the cached ones record "
+              f"{hours:.1f} h of training (each timed beside the jobs running then)")  # fmt: skip
         return
     _threads(args)
     zoo.prepare(entries, args.jobs, progress=not args.quiet)

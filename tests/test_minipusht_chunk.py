@@ -24,11 +24,9 @@ def rows(horizon_effect: float, method_effect: float) -> list[dict]:
     return out
 
 
-def claim(paired: list[dict], value: str = "score") -> dict:
-    (row,) = [
-        d for d in paired
-        if d["comparison"] == "chunk length spread minus objective spread" and d["value"] == value
-    ]  # fmt: skip
+def claim(paired: list[dict], value: str = "score", label: str = "") -> dict:
+    comparison = "chunk length spread minus objective spread" + label
+    (row,) = [d for d in paired if d["comparison"] == comparison and d["value"] == value]
     return row
 
 
@@ -60,3 +58,20 @@ def test_each_horizon_is_paired_with_the_default_and_each_method_with_regression
     assert not [
         d for d in paired if d.get("method") == "regression" and d["baseline"] == "regression"
     ]
+
+
+def test_mip_is_paired_with_flow_at_each_horizon():
+    paired = chunk.paired(rows(0.3, 0.03))
+    against_flow = [d for d in paired if d["comparison"] == "minus flow" and d["value"] == "score"]
+    assert {d["method"] for d in against_flow} == {"mip"}
+    assert sorted(d["horizon"] for d in against_flow) == ["1", "16", "32", "8"]
+    (one,) = [d for d in against_flow if d["horizon"] == "8"]
+    # method index 2 against 1: 0.03 / 2; interaction 0.002 * s * (2 - 1), mean over seeds 0.002
+    assert one["diff"] == pytest.approx(0.015 + 0.002, abs=1e-6) and one["baseline"] == "flow"
+
+
+def test_the_claim_is_also_measured_without_the_single_action():
+    row = claim(chunk.paired(rows(0.3, 0.03)), label=", chunks of 8 or more")
+    # horizons 8-32 span 2 of the 3 index steps: 0.2 - 0.03, less the interaction's mean over
+    # seeds (0.004 + 0.004) * mean(seed) = 0.008
+    assert row["verdict"] == "better" and row["diff"] == pytest.approx(0.17 - 0.008, abs=1e-6)

@@ -500,3 +500,27 @@ def test_wilson_and_bootstrap_intervals():
         report.wilson_interval(15, 30)[0], abs=1e-4
     )  # pooled over the three seeds' 30 episodes
     assert summary["score_ci_low"] < summary["score_mean"] < summary["score_ci_high"]
+
+
+def test_zoo_list_reports_each_recorded_training_time_and_their_total(
+    tmp_path, monkeypatch, capsys
+):
+    """P1's five policies for seeds 0 and 1, seed 0's with checkpoints recording an hour of
+    training each: the list says which are cached, with their minutes, and totals 5 h."""
+    import torch
+
+    from minipusht.__main__ import main
+
+    trained = tmp_path / "trained.pt"
+    torch.save({"train_seconds": 3600.0, "weights": {}}, trained)
+    seed0 = zoo.entry("regression", 0)
+    monkeypatch.setattr(zoo, "find_checkpoint", lambda c, sha, seed: trained if seed == 0 else None)
+    assert (
+        zoo.train_seconds(seed0) == 3600.0 and zoo.train_seconds(zoo.entry("regression", 1)) is None
+    )
+    main(["zoo", "--study", "p1", "--seeds", "0", "1", "--list"])
+    lines = capsys.readouterr().out.splitlines()
+    assert f"cached   60.0 min  {seed0.label}" in lines
+    assert "missing            regression seed 1" in lines
+    total = lines[-1]
+    assert total.startswith("5 cached, 5 missing") and "record 5.0 h of training" in total

@@ -7,7 +7,6 @@ from toyexp.claims import Claim
 TOY = "toyexp/results/README.md"
 PUSHT = "minipusht/results/README.md"
 POP = "python -m toyexp.population --out toyexp/results"
-STALE = "previous physics and undertrained policies, rerun pending"
 
 CLAIMS = [
     Claim(
@@ -232,18 +231,26 @@ CLAIMS = [
         "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
         "8 / 16 / 32)",
         "VINN-style lookup in the 1000 demos, score 0.40 / 0.48 / 0.55 / 0.47 at chunk 1 / 8 / "
-        "16 / 32; in disjoint thirds of them 0.24-0.35. P1's policies at chunk 16: 0.90-0.97.",
-        ("python -m minipusht knn --seeds 0 1 2 --out minipusht/results",),
-        "**reproduced** at chunk 16 (other lengths wait for P4); far from the paper's ~0 on "
-        "this easier task",
-        ("minipusht/results/knn.csv",), f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
+        "16 / 32; in disjoint thirds of them 0.24-0.35. P4's learned policies at chunks 8-32 "
+        "score 0.18-0.51 above the lookup (paired); single-action ones 0.18-0.29 below it.",
+        ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",
+         "python -m minipusht knn --seeds 0 1 2 --out minipusht/results"),
+        "**reproduced** at chunks 8-32, reversed at chunk 1 (where learned policies fail); far "
+        "from the paper's ~0 on this easier task",
+        ("minipusht/results/knn.csv", "minipusht/results/knn_versus_learned.csv"),
+        f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
     ),
     Claim(
         "P4", "chunk length matters more than the objective",
-        "Chunk 1 / 8 / 16 / 32, seed 0, success: regression 0.08 / 0.12 / 0.32 / 0.03, MIP 0.15 "
-        "/ 0.38 / 0.18 / 0.04, flow 0 throughout.",
-        ("python -m minipusht chunk",), f"**reproduced**, one seed ({STALE})",
-        ("minipusht/results/chunk.csv",), f"{PUSHT}#p4-chunk-length-chunk",
+        "Chunks 1 / 8 / 16 / 32, 3 seeds, success: regression 0.00 / 0.75 / 0.58 / 0.15, flow "
+        "0.00 / 0.80 / 0.65 / 0.15, MIP 0.00 / 0.81 / 0.88 / 0.29. Spread over chunk lengths "
+        "minus spread over objectives: +0.668 [+0.572, +0.764] in success, +0.703 in score; "
+        "over chunks 8-32 only, +0.422 [+0.140, +0.705] in success, level in score.",
+        ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",),
+        "**reproduced** (in success at every length range; in score only with the single "
+        "action); MIP matches flow at 16-32 but is below it at 1-8",
+        ("minipusht/results/chunk.csv", "minipusht/results/chunk_paired.csv"),
+        f"{PUSHT}#p4-chunk-length-chunk",
     ),
     Claim(
         "P5", "dataset quality: GCPs stay above regression, though they lose more",

@@ -74,6 +74,19 @@ def is_cached(e: Entry) -> bool:
     return find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed) is not None
 
 
+def train_seconds(e: Entry) -> float | None:
+    """The training time recorded in ``e``'s checkpoint (None when it is not trained): wall
+    time of its ``fit``, with as many jobs beside it as were running then."""
+    import torch
+
+    from minipusht import data
+
+    path = find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed)
+    if path is None:
+        return None
+    return float(torch.load(path, map_location="cpu", weights_only=True)["train_seconds"])
+
+
 def load(e: Entry):
     """The trained ``ChunkPolicy`` of ``e`` (trains it first if it is not cached)."""
     return train(e.config, e.dataset, e.seed, progress=False)[0]

@@ -7,8 +7,13 @@ chunks of 1, 8, 16 and 32 actions (``zoo.HORIZONS``), executing half of each.
 Each policy keeps the P1 defaults but for its chunk length (and, for a single action, the
 U-Net's levels: ``levels``), on the P1 evaluation states. ``chunk_paired.csv`` (``paired``)
 holds, paired by seed: each chunk length minus the default 16 per objective, flow and MIP minus
-regression per chunk length, and the claim itself, the spread over chunk lengths minus the spread
-over objectives.
+regression and MIP minus flow per chunk length (the paper's "MIP outperforms flow with smaller
+action chunk size and matches the performance of flow with larger action chunk size"), and the
+claim itself, the spread over chunk lengths minus the spread over objectives (over every chunk
+length, and again without the single action, whose policies fail).
+
+The paper's chunk-length figure (its Tool-Hang and Transport ablation) is an empty image in the
+source: it states no numbers, so the figure here has no paper marks.
 """
 
 from __future__ import annotations
@@ -70,8 +75,9 @@ def spreads(rows: list[dict], value: str = "score") -> list[dict]:
 
 def paired(rows: list[dict], default: int = 16) -> list[dict]:
     """Paired by seed, score and success: each horizon minus ``default`` per objective, flow and
-    MIP minus regression per horizon, and the spread over chunk lengths minus the spread over
-    objectives (``spreads``: "better" means the chunk length matters more)."""
+    MIP minus regression and MIP minus flow per horizon, and the spread over chunk lengths minus
+    the spread over objectives (``spreads``: "better" means the chunk length matters more), over
+    every horizon and over the horizons above 1."""
     rows = [r | {"horizon": str(r["horizon"])} for r in rows]
     out = []
     for value in ("score", "success"):
@@ -83,8 +89,17 @@ def paired(rows: list[dict], default: int = 16) -> list[dict]:
             mine = [r for r in rows if r["horizon"] == h]
             diffs = report.paired_differences(mine, "regression", value, by="method")
             out += [d | {"comparison": "minus regression", "horizon": h} for d in diffs]
-        claim = report.paired_differences(
-            spreads(rows, value), "spread over objective", value, by="measure"
-        )
-        out += [d | {"comparison": "chunk length spread minus objective spread"} for d in claim]
+            iterative = [r for r in mine if r["method"] in ("flow", "mip")]
+            diffs = report.paired_differences(iterative, "flow", value, by="method")
+            out += [d | {"comparison": "minus flow", "horizon": h} for d in diffs]
+        # the claim on every chunk length, and without the single action (is it only chunk 1?)
+        for label, mine in (
+            ("", rows),
+            (", chunks of 8 or more", [r for r in rows if r["horizon"] != "1"]),
+        ):
+            claim = report.paired_differences(
+                spreads(mine, value), "spread over objective", value, by="measure"
+            )
+            comparison = f"chunk length spread minus objective spread{label}"
+            out += [d | {"comparison": comparison} for d in claim]
     return out
