@@ -19,6 +19,8 @@ __all__ = [
     "bootstrap_mean_interval",
     "errorbar_lines",
     "figure",
+    "has_intervals",
+    "interval_bars",
     "mean_std",
     "outcome",
     "paired_differences",
@@ -164,14 +166,32 @@ def save(fig, path: Path, dpi: int = 110) -> None:
     print(f"wrote {path}")
 
 
+def has_intervals(summary: list[dict], value: str) -> bool:
+    """Whether every row of ``summary`` carries a 95% interval of ``value`` over several seeds."""
+    return bool(summary) and all(
+        f"{value}_ci_low" in s and s.get("n", s.get("seeds", 1)) > 1 for s in summary
+    )
+
+
+def interval_bars(ax, x, summary: list[dict], value: str, color="#1f3b57") -> None:
+    """The 95% intervals of ``value`` as translucent bands at the positions ``x`` (one per row
+    of ``summary``), when the rows carry them (``has_intervals``)."""
+    if has_intervals(summary, value):
+        low = [s[f"{value}_ci_low"] for s in summary]
+        high = [s[f"{value}_ci_high"] for s in summary]
+        ax.vlines(x, low, high, color=color, lw=6, alpha=0.3, zorder=3)
+
+
 def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> dict:
-    """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows);
-    returns each group's line colour."""
-    colors = {}
+    """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows),
+    over its shaded 95% interval where the rows carry one (``has_intervals``; the legend names
+    it); returns each group's line colour."""
+    colors, shaded = {}, False
     for group in groups:
         mine = [s for s in summary if s[by] == group]
+        xs = [s[x] for s in mine]
         bars = ax.errorbar(
-            [s[x] for s in mine],
+            xs,
             [s[f"{value}_mean"] for s in mine],
             [s[f"{value}_std"] for s in mine],
             fmt="-o",
@@ -180,6 +200,13 @@ def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups)
             label=group,
         )
         colors[group] = bars.lines[0].get_color()
+        if has_intervals(mine, value):
+            low = [s[f"{value}_ci_low"] for s in mine]
+            high = [s[f"{value}_ci_high"] for s in mine]
+            ax.fill_between(xs, low, high, color=colors[group], alpha=0.15)
+            shaded = True
+    if shaded:  # a legend entry for the bands
+        ax.fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
     return colors
 
 
@@ -191,11 +218,15 @@ def paper_marks(ax, marks: list[tuple[float, float]], label: str | None, color="
 
 def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:
     """Bar chart of ``summary[value_mean] ± value_std`` with one dot per row of ``rows`` whose
-    ``key`` equals the label (the seeds behind each bar)."""
+    ``key`` equals the label (the seeds behind each bar), and the 95% interval as a shaded band
+    where the summary carries one (``interval_bars``; the x label says so)."""
     x = np.arange(len(labels))
     means = [s[f"{value}_mean"] for s in summary]
     stds = [s[f"{value}_std"] for s in summary]
     ax.bar(x, means, yerr=stds, capsize=3, color="#8fb3d9", edgecolor="#33577a")
+    interval_bars(ax, x, summary, value)
+    if has_intervals(summary, value):
+        ax.set_xlabel("caps: ± std over seeds; dark band: 95% interval", fontsize=7)
     if rows is not None:
         for i, label in enumerate(labels):
             ys = [float(r[value]) for r in rows if r[key] == label]

@@ -1,6 +1,8 @@
 """The Push-T studies' measurement tools on tiny inputs: projections, perturbations, the
 two-pass rewiring, nearest neighbours, routes, summaries, the zoo and the study CLI."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -524,3 +526,51 @@ def test_zoo_list_reports_each_recorded_training_time_and_their_total(
     assert "missing            regression seed 1" in lines
     total = lines[-1]
     assert total.startswith("5 cached, 5 missing") and "record 5.0 h of training" in total
+
+
+def test_p1_summary_carries_95_percent_intervals_when_rows_record_their_episodes():
+    """Three seeds of one objective, 100 episodes each: success 0.5, 0.6, 0.7 pooled is 180 of
+    300, whose Wilson interval is computed by hand here; the score's bootstrap interval lies
+    within the seeds' range. Rows without ``episodes`` get no interval columns."""
+    from minipusht.studies import p1
+
+    rows = [{"objective": "mip", "seed": s, "success": p, "score": 0.8 + p / 10, "episodes": 100,
+             "train_seconds": 60.0} for s, p in enumerate((0.5, 0.6, 0.7))]  # fmt: skip
+    (summary,) = p1.summarise(rows)
+    z, n, p = 1.959964, 300, 0.6
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert summary["success_ci_low"] == pytest.approx(centre - half, abs=1e-4)
+    assert summary["success_ci_high"] == pytest.approx(centre + half, abs=1e-4)
+    assert 0.85 <= summary["score_ci_low"] < summary["score_ci_high"] <= 0.87
+    bare = p1.summarise([{k: v for k, v in r.items() if k != "episodes"} for r in rows])
+    assert not set(p1.INTERVALS) & set(bare[0])
+
+
+def _three_seed_summary(label: str = "mip") -> tuple[list[dict], list[dict]]:
+    from minipusht import report
+
+    rows = [{"method": label, "seed": s, "success": p, "score": 0.8 + p / 10, "episodes": 100}
+            for s, p in enumerate((0.5, 0.6, 0.7))]  # fmt: skip
+    return report.mean_std(rows, ("method",), ("score", "success")), rows
+
+
+def test_bar_and_line_figures_draw_the_95_percent_interval_they_are_given():
+    """A three-seed summary's bars get one band from score_ci_low to score_ci_high; its lines
+    a shaded band and a "95% interval" legend entry; a one-seed summary gets neither."""
+    from minipusht import report
+
+    summary, _ = _three_seed_summary()
+    fig, (bar_ax, line_ax) = report.figure(1, 2)
+    report.bars(bar_ax, ["mip"], summary, "score")
+    ((start, end),) = bar_ax.collections[-1].get_segments()
+    assert tuple(start) == (0, summary[0]["score_ci_low"])
+    assert tuple(end) == (0, summary[0]["score_ci_high"])
+    report.errorbar_lines(line_ax, [s | {"x": 1} for s in summary], "x", "score", "method", ["mip"])
+    assert "95% interval" in line_ax.get_legend_handles_labels()[1]
+    one_seed = [s | {"n": 1} for s in summary]
+    assert report.has_intervals(summary, "score") and not report.has_intervals(one_seed, "score")
+    fig, ax = report.figure()
+    report.bars(ax, ["mip"], one_seed, "score")
+    # the std error bars are a collection too: the one-seed axes has one fewer, no band
+    assert len(ax.collections) == len(bar_ax.collections) - 1 and ax.get_xlabel() == ""

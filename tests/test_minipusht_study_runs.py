@@ -81,7 +81,9 @@ def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monke
     paired = read(tmp_path / "chunk_paired.csv")
     comparisons = {p["comparison"] for p in paired}
     assert comparisons == {
-        "minus chunk 16", "minus regression", "chunk length spread minus objective spread"
+        "minus chunk 16", "minus regression", "minus flow",
+        "chunk length spread minus objective spread",
+        "chunk length spread minus objective spread, chunks of 8 or more",
     }  # fmt: skip
     assert all(p["pairs"] == "2" for p in paired)
     assert (tmp_path / "chunk.png").exists()

@@ -124,13 +124,7 @@ def horizon_lines(summary, path, title, methods, paper=None, paper_label="") -> 
     red circles on the success panel."""
     fig, axes = report.figure(1, 2, figsize=(9, 3.4))
     for ax, value in zip(axes, ("score", "success"), strict=True):
-        colors = report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
-        for method, color in colors.items():  # the 95% interval, shaded, with several seeds
-            mine = [s for s in summary if s["method"] == method]
-            if f"{value}_ci_low" in mine[0] and mine[0]["n"] > 1:
-                low = [s[f"{value}_ci_low"] for s in mine]
-                high = [s[f"{value}_ci_high"] for s in mine]
-                ax.fill_between([s["horizon"] for s in mine], low, high, color=color, alpha=0.15)
+        report.errorbar_lines(ax, summary, "horizon", value, "method", methods)
         ax.set(
             xscale="log",
             xticks=zoo.HORIZONS,

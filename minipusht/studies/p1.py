@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.evaluation import evaluate
@@ -109,6 +110,7 @@ def _one(task: tuple) -> dict:
         "seed": seed,
         "success": result["success"],
         "score": round(result["score"], 4),
+        "episodes": episodes,
         "mean_steps": float(result["steps"].mean()),
         "nfe": NFE.get(objective, ""),
         "train_seconds": round(float(meta["train_seconds"]), 1),
@@ -201,15 +203,20 @@ def _report(row: dict) -> None:
     )
 
 
+INTERVALS = ("score_ci_low", "score_ci_high", "success_ci_low", "success_ci_high")
+
+
 def summarise(rows: list[dict]) -> list[dict]:
-    """Mean and sample standard deviation over seeds per objective (``report.mean_std``), the
-    mean training seconds and the paper's score range."""
+    """Mean and sample standard deviation over seeds per objective (``report.mean_std``), their
+    95% intervals where the rows record their ``episodes``, the mean training seconds and the
+    paper's score range."""
     out = []
     for s in mean_std(rows, ("objective",), ("success", "score", "train_seconds")):
         out.append({
             "objective": s["objective"],
             "seeds": s["n"],
             **{k: s[k] for k in ("success_mean", "success_std", "score_mean", "score_std")},
+            **{k: s[k] for k in INTERVALS if k in s},
             "train_seconds_mean": round(s["train_seconds_mean"], 1),
             "paper_score_best_avg": PAPER.get(s["objective"], ""),
         })  # fmt: skip
@@ -232,6 +239,7 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
         means = [r[f"{key}_mean"] for r in summary]
         stds = [r[f"{key}_std"] for r in summary]
         ax.bar(x, means, 0.55, yerr=stds, capsize=4, color="#8fb3d9", edgecolor="#33577a")
+        report.interval_bars(ax, x, summary, key)
         for i, name in enumerate(names):
             values = [r[key] for r in rows if r["objective"] == name]
             ax.plot(np.full(len(values), i), values, "k.", ms=5)
@@ -247,7 +255,10 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
             ax.legend(fontsize=7, loc="lower left")
         ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=8)
         ax.set_ylim(0, 1.05)
-        ax.set_title(f"Push-T, {title}\nmean ± std over seeds, dots = seeds", fontsize=9)
+        ax.set_title(
+            f"Push-T, {title}\nmean ± std over seeds (dark band: 95% interval), dots = seeds",
+            fontsize=9,
+        )
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -47,8 +47,9 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
 
 def figure(summary: list[dict], rows: list[dict], path) -> None:
     """Score and success per policy, the thresholds of ``THRESHOLDS`` side by side (mean ± std
-    over seeds, one dot per seed); the paper's Tool-Hang success (another task, the precise one
-    this study stands in for) as hollow red circles on the success panel."""
+    over seeds, one dot per seed, the 95% interval as a dark band); the paper's Tool-Hang
+    success (another task, the precise one this study stands in for) as hollow red circles on
+    the success panel."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     x = np.arange(len(methods))
     width = 0.8 / len(THRESHOLDS)
@@ -60,6 +61,7 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
             means = [mine[m][f"{value}_mean"] for m in methods]
             stds = [mine[m][f"{value}_std"] for m in methods]
             ax.bar(at, means, width, yerr=stds, capsize=2, label=f"coverage > {t}")
+            report.interval_bars(ax, at, [mine[m] for m in methods], value)
             for i, m in enumerate(methods):
                 ys = [
                     float(r[value]) for r in rows if r["method"] == m and float(r["threshold"]) == t

@@ -104,8 +104,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
                 capsize=2,
                 label=method,
             )
+            color = line[0].get_color()
             if value == "second_pass_mse":
-                ax.plot(d, [s["first_pass_mse_mean"] for s in mine], ":", color=line[0].get_color())
+                ax.plot(d, [s["first_pass_mse_mean"] for s in mine], ":", color=color)
+            elif report.has_intervals(mine, value):  # the 95% interval, shaded
+                low = [s[f"{value}_ci_low"] for s in mine]
+                high = [s[f"{value}_ci_high"] for s in mine]
+                ax.fill_between(d, low, high, color=color, alpha=0.15)
     for ax, title in zip(
         axes,
         (
@@ -118,6 +123,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         ax.set(xscale="log", xlabel="first-pass perturbation delta (0 drawn at 0.02)")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
+    axes[1].fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
     axes[1].legend(fontsize=7)
     axes[0].set_yscale("log")
     report.save(fig, out_dir / "stabilise.png")
