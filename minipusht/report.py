@@ -20,6 +20,7 @@ __all__ = [
     "errorbar_lines",
     "figure",
     "has_intervals",
+    "interval_band",
     "interval_bars",
     "mean_std",
     "outcome",
@@ -182,6 +183,17 @@ def interval_bars(ax, x, summary: list[dict], value: str, color="#1f3b57") -> No
         ax.vlines(x, low, high, color=color, lw=6, alpha=0.3, zorder=3)
 
 
+def interval_band(ax, xs, summary: list[dict], value: str, color) -> bool:
+    """The 95% interval of ``value`` shaded under a line through ``xs`` (one per row of
+    ``summary``), when the rows carry it (``has_intervals``); returns whether it drew."""
+    if not has_intervals(summary, value):
+        return False
+    low = [s[f"{value}_ci_low"] for s in summary]
+    high = [s[f"{value}_ci_high"] for s in summary]
+    ax.fill_between(xs, low, high, color=color, alpha=0.15)
+    return True
+
+
 def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> dict:
     """One mean ± std line of ``value`` against ``x`` per group of ``by`` (``mean_std`` rows),
     over its shaded 95% interval where the rows carry one (``has_intervals``; the legend names
@@ -200,11 +212,7 @@ def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups)
             label=group,
         )
         colors[group] = bars.lines[0].get_color()
-        if has_intervals(mine, value):
-            low = [s[f"{value}_ci_low"] for s in mine]
-            high = [s[f"{value}_ci_high"] for s in mine]
-            ax.fill_between(xs, low, high, color=colors[group], alpha=0.15)
-            shaded = True
+        shaded = interval_band(ax, xs, mine, value, colors[group]) or shaded
     if shaded:  # a legend entry for the bands
         ax.fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
     return colors

@@ -107,10 +107,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             color = line[0].get_color()
             if value == "second_pass_mse":
                 ax.plot(d, [s["first_pass_mse_mean"] for s in mine], ":", color=color)
-            elif report.has_intervals(mine, value):  # the 95% interval, shaded
-                low = [s[f"{value}_ci_low"] for s in mine]
-                high = [s[f"{value}_ci_high"] for s in mine]
-                ax.fill_between(d, low, high, color=color, alpha=0.15)
+            else:
+                report.interval_band(ax, d, mine, value, color)
     for ax, title in zip(
         axes,
         (
