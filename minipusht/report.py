@@ -22,6 +22,7 @@ __all__ = [
     "has_intervals",
     "interval_band",
     "interval_bars",
+    "interval_legend_entry",
     "mean_std",
     "outcome",
     "paired_differences",
@@ -174,13 +175,15 @@ def has_intervals(summary: list[dict], value: str) -> bool:
     )
 
 
-def interval_bars(ax, x, summary: list[dict], value: str, color="#1f3b57") -> None:
+def interval_bars(ax, x, summary: list[dict], value: str, color="#1f3b57") -> bool:
     """The 95% intervals of ``value`` as translucent bands at the positions ``x`` (one per row
-    of ``summary``), when the rows carry them (``has_intervals``)."""
-    if has_intervals(summary, value):
-        low = [s[f"{value}_ci_low"] for s in summary]
-        high = [s[f"{value}_ci_high"] for s in summary]
-        ax.vlines(x, low, high, color=color, lw=6, alpha=0.3, zorder=3)
+    of ``summary``), when the rows carry them (``has_intervals``); returns whether it drew."""
+    if not has_intervals(summary, value):
+        return False
+    low = [s[f"{value}_ci_low"] for s in summary]
+    high = [s[f"{value}_ci_high"] for s in summary]
+    ax.vlines(x, low, high, color=color, lw=6, alpha=0.3, zorder=3)
+    return True
 
 
 def interval_band(ax, xs, summary: list[dict], value: str, color) -> bool:
@@ -192,6 +195,11 @@ def interval_band(ax, xs, summary: list[dict], value: str, color) -> bool:
     high = [s[f"{value}_ci_high"] for s in summary]
     ax.fill_between(xs, low, high, color=color, alpha=0.15)
     return True
+
+
+def interval_legend_entry(ax) -> None:
+    """A "95% interval" legend entry for the bands ``interval_band`` shades."""
+    ax.fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
 
 
 def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups) -> dict:
@@ -213,8 +221,8 @@ def errorbar_lines(ax, summary: list[dict], x: str, value: str, by: str, groups)
         )
         colors[group] = bars.lines[0].get_color()
         shaded = interval_band(ax, xs, mine, value, colors[group]) or shaded
-    if shaded:  # a legend entry for the bands
-        ax.fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
+    if shaded:
+        interval_legend_entry(ax)
     return colors
 
 
@@ -232,8 +240,7 @@ def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=
     means = [s[f"{value}_mean"] for s in summary]
     stds = [s[f"{value}_std"] for s in summary]
     ax.bar(x, means, yerr=stds, capsize=3, color="#8fb3d9", edgecolor="#33577a")
-    interval_bars(ax, x, summary, value)
-    if has_intervals(summary, value):
+    if interval_bars(ax, x, summary, value):
         ax.set_xlabel("caps: ± std over seeds; dark band: 95% interval", fontsize=7)
     if rows is not None:
         for i, label in enumerate(labels):

@@ -509,8 +509,6 @@ def test_zoo_list_reports_each_recorded_training_time_and_their_total(
 ):
     """P1's five policies for seeds 0 and 1, seed 0's with checkpoints recording an hour of
     training each: the list says which are cached, with their minutes, and totals 5 h."""
-    import torch
-
     from minipusht.__main__ import main
 
     trained = tmp_path / "trained.pt"
@@ -547,20 +545,12 @@ def test_p1_summary_carries_95_percent_intervals_when_rows_record_their_episodes
     assert not set(p1.INTERVALS) & set(bare[0])
 
 
-def _three_seed_summary(label: str = "mip") -> tuple[list[dict], list[dict]]:
-    from minipusht import report
-
-    rows = [{"method": label, "seed": s, "success": p, "score": 0.8 + p / 10, "episodes": 100}
-            for s, p in enumerate((0.5, 0.6, 0.7))]  # fmt: skip
-    return report.mean_std(rows, ("method",), ("score", "success")), rows
-
-
 def test_bar_and_line_figures_draw_the_95_percent_interval_they_are_given():
     """A three-seed summary's bars get one band from score_ci_low to score_ci_high; its lines
     a shaded band and a "95% interval" legend entry; a one-seed summary gets neither."""
-    from minipusht import report
-
-    summary, _ = _three_seed_summary()
+    rows = [{"method": "mip", "seed": s, "success": p, "score": 0.8 + p / 10, "episodes": 100}
+            for s, p in enumerate((0.5, 0.6, 0.7))]  # fmt: skip
+    summary = report.mean_std(rows, ("method",), ("score", "success"))
     fig, (bar_ax, line_ax) = report.figure(1, 2)
     report.bars(bar_ax, ["mip"], summary, "score")
     ((start, end),) = bar_ax.collections[-1].get_segments()

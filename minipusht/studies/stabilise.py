@@ -91,6 +91,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     report.write_csv(out_dir / "stabilise.csv", summary)
     report.write_csv(out_dir / "stabilise_paired.csv", paired(rows))
     fig, axes = report.figure(1, 3, figsize=(12, 3.4))
+    shaded = False
     for method in TWO_PASS:
         mine = [s for s in summary if s["method"] == method]
         d = [max(s["delta"], 0.02) for s in mine]  # delta = 0 drawn at the left edge
@@ -108,7 +109,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
             if value == "second_pass_mse":
                 ax.plot(d, [s["first_pass_mse_mean"] for s in mine], ":", color=color)
             else:
-                report.interval_band(ax, d, mine, value, color)
+                shaded = report.interval_band(ax, d, mine, value, color) or shaded
     for ax, title in zip(
         axes,
         (
@@ -121,7 +122,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         ax.set(xscale="log", xlabel="first-pass perturbation delta (0 drawn at 0.02)")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[1].fill_between([], [], [], color="grey", alpha=0.15, label="95% interval")
+    if shaded:
+        report.interval_legend_entry(axes[1])
     axes[1].legend(fontsize=7)
     axes[0].set_yscale("log")
     report.save(fig, out_dir / "stabilise.png")
