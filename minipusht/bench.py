@@ -15,7 +15,10 @@
   steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``training.flop_per_step``),
   the achieved GFLOP/s and its fraction of the peak of its precision, all in one run;
 - the training cost of MIP against the shortcut policies of claim S1 (CTM and LMD end to end,
-  their teacher flow included), in one run.
+  their teacher flow included), in one run;
+- with ``--threads``, instead of the rest: how to spend the 2 cores on training, one job with
+  one thread, one job with two, and two one-thread jobs at once (processes), in steps/s summed
+  over the jobs, for the recipe's U-Net and the 256 x 4 MLP.
 """
 
 from __future__ import annotations
@@ -118,19 +121,6 @@ def expert_rates(episodes: int = 20, seed: int = 0) -> dict[str, float]:
     return out
 
 
-def matmul_peak_gflops(size: int = 1024, repeats: int = 5, dtype: str = "fp32") -> float:
-    """Single-thread matmul rate in ``dtype`` ("fp32" or "bf16"; best of ``repeats`` products
-    of two size^2 matrices)."""
-    import torch
-
-    gen = torch.Generator().manual_seed(0)
-    torch_dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
-    a, b = (torch.randn(size, size, generator=gen).to(torch_dtype) for _ in range(2))
-    a @ b  # warm-up
-    best = min(_timed(lambda: a @ b) for _ in range(repeats))
-    return 2 * size**3 / best / 1e9
-
-
 def _timed(fn) -> float:
     start = time.perf_counter()
     fn()
@@ -219,6 +209,44 @@ def shortcut_costs(steps: int = 200) -> list[dict]:
     return out
 
 
+def _fit_rate(changes: dict, threads: int, steps: int) -> float:
+    """Steps/s of ``steps`` steps of ``fit`` (after a warm-up) for the regression policy of the
+    default ``TrainConfig`` with ``changes``, on ``threads`` torch threads (random data)."""
+    from dataclasses import replace
+
+    import torch
+
+    from minipusht.policies.chunk import TrainConfig
+    from toyexp.train import fit
+
+    torch.set_num_threads(threads)
+    config = replace(TrainConfig(objective="regression"), **changes)
+    obs, act, net, kw = _random_run(config)
+    fit("regression", net, obs, act, steps=20, **kw)  # warm-up
+    return steps / _timed(lambda: fit("regression", net, obs, act, steps=steps, **kw))
+
+
+def threads_versus_jobs(steps: int = 400) -> list[dict]:
+    """For the recipe's U-Net and the 256 x 4 MLP (float32, regression): the summed steps/s of
+    one one-thread job, one two-thread job, and two one-thread jobs run at once in two
+    processes (each timed by itself; they start together and take about as long)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = []
+    for name, changes in (
+        ("U-Net 16x2 (the recipe)", {}),
+        ("MLP 256x4", {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "fp32"}),
+    ):
+        row = {"network": name, "1 job x 1 thread": _fit_rate(changes, 1, steps)}
+        row["1 job x 2 threads"] = _fit_rate(changes, 2, steps)
+        with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+            rates = pool.map(_fit_rate, [changes] * 2, [1, 1], [steps, steps])
+            row["2 jobs x 1 thread"] = sum(rates)
+        out.append(row)
+    return out
+
+
 def _net_name(config) -> str:
     """``MLP 256x4`` (width x blocks) or ``U-Net 16x2`` (base channels x levels)."""
     return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
@@ -255,7 +283,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (noisier figures)")
     parser.add_argument("--no-policy", action="store_true", help="skip training/eval timing")
+    parser.add_argument(
+        "--threads",
+        action="store_true",
+        help="only: one training job with 1 or 2 threads against two 1-thread jobs at once",
+    )
     args = parser.parse_args()
+    if args.threads:
+        load = os.getloadavg()[0]
+        print(f"training steps/s summed over the jobs (1-minute load before: {load:.2f}):")
+        for row in threads_versus_jobs(100 if args.quick else 400):
+            base = row["1 job x 1 thread"]
+            cells = [f"{k} {v:6.1f} ({v / base:4.2f}x)" for k, v in row.items() if k != "network"]
+            print(f"  {row['network']:24s} " + "; ".join(cells))
+        return
     n = 1000 if args.quick else 5000
     rates = env_rates(n)
     physics = rates["physics_only"]
@@ -280,6 +321,8 @@ def main() -> None:
 
         for key, value in bench_policy(quick=args.quick).items():
             print(f"  {key:34s} {value:7.1f}")
+        from toyexp.bench import matmul_peak_gflops
+
         peaks = {dtype: matmul_peak_gflops(dtype=dtype) for dtype in ("fp32", "bf16")}
         print(
             f"training throughput (one thread; matmul peak {peaks['fp32']:.0f} GFLOP/s in "

@@ -170,9 +170,7 @@ def save(fig, path: Path, dpi: int = 110) -> None:
 
 def has_intervals(summary: list[dict], value: str) -> bool:
     """Whether every row of ``summary`` carries a 95% interval of ``value`` over several seeds."""
-    return bool(summary) and all(
-        f"{value}_ci_low" in s and s.get("n", s.get("seeds", 1)) > 1 for s in summary
-    )
+    return bool(summary) and all(f"{value}_ci_low" in s and s.get("n", 1) > 1 for s in summary)
 
 
 def interval_bars(ax, x, summary: list[dict], value: str, color="#1f3b57") -> bool:
@@ -232,14 +230,17 @@ def paper_marks(ax, marks: list[tuple[float, float]], label: str | None, color="
     ax.plot(*zip(*marks, strict=True), "o", mfc="white", mec=color, ms=7, label=label)
 
 
-def bars(ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None) -> None:
+def bars(
+    ax, labels: list[str], summary: list[dict], value: str, rows=None, key=None, width=0.8
+) -> None:
     """Bar chart of ``summary[value_mean] ± value_std`` with one dot per row of ``rows`` whose
     ``key`` equals the label (the seeds behind each bar), and the 95% interval as a shaded band
-    where the summary carries one (``interval_bars``; the x label says so)."""
+    where the summary carries one (``interval_bars``; the x label says so); ``width`` leaves room
+    beside narrower bars for marks such as the paper's ranges."""
     x = np.arange(len(labels))
     means = [s[f"{value}_mean"] for s in summary]
     stds = [s[f"{value}_std"] for s in summary]
-    ax.bar(x, means, yerr=stds, capsize=3, color="#8fb3d9", edgecolor="#33577a")
+    ax.bar(x, means, width, yerr=stds, capsize=3, color="#8fb3d9", edgecolor="#33577a")
     if interval_bars(ax, x, summary, value):
         ax.set_xlabel("caps: ± std over seeds; dark band: 95% interval", fontsize=7)
     if rows is not None:

@@ -113,3 +113,23 @@ def test_the_toy_runner_trains_seeds_together_as_it_would_alone():
             assert row["l2"] == pytest.approx(ref["l2"], rel=1e-4), (job.seed, row["objective"])
     with pytest.raises(ValueError, match="only in their seed"):
         runner.run_seeds((mip[0], replace(mip[1], cond="concat")))
+
+
+def test_the_roofline_counts_a_training_step_of_forward_and_backward_matmuls():
+    """``python -m toyexp.bench --roofline``'s FLOP per step, for the default reconstruction
+    network: a forward pass costs 2 B sum(in * out) over its linear layers; the backward adds
+    one to two times that (the weight gradients, and the input gradients of every layer whose
+    input needs one), so a step lies between 2x and 3x the forward pass, and MIP's two passes
+    cost exactly twice regression's one."""
+    from toyexp import bench, runner
+
+    spec = runner.parse_spec("regression")
+    (job,) = runner.make_jobs(["reconstruction:report"], [spec], seeds=[0], steps=[None],
+                              conds=None, losses=["l2"], full=False)  # fmt: skip
+    net = runner.network(job, objectives.get("regression"))
+    batch = job.resolved_config().batch_size
+    forward = 2 * batch * sum(m.in_features * m.out_features for m in net.modules()
+                              if isinstance(m, torch.nn.Linear))  # fmt: skip
+    step = bench._flop_per_step(job, "regression", {})
+    assert 2 * forward < step <= 3 * forward
+    assert bench._flop_per_step(job, "mip", {}) == 2 * step

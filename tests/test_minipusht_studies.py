@@ -526,6 +526,21 @@ def test_zoo_list_reports_each_recorded_training_time_and_their_total(
     assert total.startswith("5 cached, 5 missing") and "record 5.0 h of training" in total
 
 
+def test_zoo_checksums_a_dataset_once_until_its_file_changes(tmp_path, monkeypatch):
+    """Listing many entries of one dataset loads and verifies it once; the same path rewritten
+    with other demonstrations gives the new checksum, not the remembered one."""
+    path = tmp_path / "demos.npz"
+    first = data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
+    loads = []
+    real_load = data.load
+    monkeypatch.setattr(data, "load", lambda name: loads.append(name) or real_load(name))
+    entries = [zoo.entry(o, 0, str(path)) for o in zoo.P1_OBJECTIVES]
+    assert not any(zoo.is_cached(e) for e in entries) and len(loads) == 1
+    assert zoo.dataset_sha256(str(path)) == first and len(loads) == 1
+    second = data.save(data.collect("deterministic", 3, seed=4, progress=False), path)
+    assert second != first and zoo.dataset_sha256(str(path)) == second
+
+
 def test_p1_summary_carries_95_percent_intervals_when_rows_record_their_episodes():
     """Three seeds of one objective, 100 episodes each: success 0.5, 0.6, 0.7 pooled is 180 of
     300, whose Wilson interval is computed by hand here; the score's bootstrap interval lies

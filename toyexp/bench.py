@@ -11,6 +11,7 @@ on it; the command prints the 1-minute load average next to them for that reason
     python -m toyexp.bench --task lie --steps 200
     python -m toyexp.bench --batching           # the optimiser and seed-batching options
     python -m toyexp.bench --rounding           # how far float rounding carries a trained net
+    python -m toyexp.bench --roofline [--full]  # FLOP per step, GFLOP/s against the matmul peak
 
 ``--batching`` times instead, in one run, what the trainer offers for small networks: Adam's
 ``foreach`` against its ``fused`` update, ``torch.compile`` of the network (C++ code generated
@@ -19,6 +20,14 @@ other against 3 seeds trained as one batched model (``train.fit_seeds``), for th
 network (64 wide, batch 50) and the ``--full`` one (256 wide), regression and MIP. Each figure is
 the best of 3 repeats; the ratios are to one seed with ``foreach`` (today's ``fit``) timed in the
 same run.
+
+``--roofline`` puts the run against the machine's limit: per network of the default run (or of
+``--full``), the FLOP of one training step (loss and backward on one batch, counted by
+``torch.utils.flop_counter``: matmuls only, so the optimiser and the elementwise work count for
+nothing), the steps/s of a short timed training, the achieved GFLOP/s and its fraction of the
+single-thread float32 matmul peak measured in the same run; then, summed over the whole run (3
+seeds, every network's own steps), the time the counted FLOP would take at that peak on 2 cores
+(a floor no trainer beats) beside the time at the measured rates.
 """
 
 import argparse
@@ -28,7 +37,7 @@ from dataclasses import replace
 
 import torch
 
-from . import nets, tasks, train
+from . import nets, objectives, runner, tasks, train
 from .runner import make_jobs, run_job, task_configs
 
 
@@ -91,14 +100,29 @@ def batching(steps: int = 300) -> list[dict]:
     return out
 
 
+def matmul_peak_gflops(size: int = 1024, repeats: int = 5, dtype: str = "fp32") -> float:
+    """Single-thread matmul rate in ``dtype`` ("fp32" or "bf16"; best of ``repeats`` products
+    of two size^2 matrices)."""
+    gen = torch.Generator().manual_seed(0)
+    torch_dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
+    a, b = (torch.randn(size, size, generator=gen).to(torch_dtype) for _ in range(2))
+    a @ b  # warm-up
+    best = min(_seconds(lambda: a @ b) for _ in range(repeats))
+    return 2 * size**3 / best / 1e9
+
+
+def _seconds(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
 def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
     """Regression's reconstruction L2 per seed after each of ``steps``, trained four ways that
     differ only by float rounding: alone with the ``foreach`` update (``--sequential``), alone
     with the fused one, the seeds together (``run_seeds``, the default runner), and alone with
     the learning rate scaled by 1 + 1e-6 (a perturbation of the size of rounding, as a yardstick
     for how chaotic the training itself is)."""
-    from . import objectives, runner
-
     spec, out = runner.parse_spec("regression"), []
     module, data = tasks.get("reconstruction"), runner.task_data("reconstruction", "report")
     for n in steps:
@@ -124,6 +148,74 @@ def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
     return out
 
 
+def _flop_per_step(job, name: str, hparams: dict) -> int:
+    """FLOP (matmuls) of one training step of ``job``'s network for objective ``name``: its loss
+    on one batch and the backward; a distilled objective's teacher forward passes included."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    module, data = objectives.get(name), runner.task_data(job.task, job.config)
+    batch = min(job.resolved_config().batch_size, data.train_obs.shape[0])
+    obs, act = data.train_obs[:batch], data.train_act[:batch]
+    extra = {}
+    if getattr(module, "TEACHER", None) is not None:
+        teacher = runner.network(job, objectives.get(module.TEACHER)).requires_grad_(False)
+        extra = {"teacher": teacher}
+    net, gen = runner.network(job, module), torch.Generator().manual_seed(0)
+    with FlopCounterMode(display=False) as counter:
+        module.loss(net, obs, act, generator=gen, norm=job.loss, **hparams, **extra).backward()
+    return int(counter.get_total_flops())
+
+
+def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, list[dict]]:
+    """``(fp32 matmul peak in GFLOP/s, one row per network of one seed of the default run, or
+    of --full)``: each row has the network, its counted FLOP per step, its run steps, and the
+    steps/s of ``timed_steps`` steps of ``fit`` (fused Adam, as the runner trains), one thread."""
+    jobs = make_jobs(["all"], [], seeds=[0], steps=[None], conds=None, losses=["l2"], full=full)
+    peak, rows = matmul_peak_gflops(), []
+    for job in jobs:
+        name, hparams = job.specs[0].name, job.specs[0].hparams
+        short = replace(job, steps=timed_steps)
+        teacher = getattr(objectives.get(name), "TEACHER", None)
+        if teacher is not None:
+            hparams = {**hparams, "teacher": runner._train(short, teacher, {})[0]}
+        runner._train(replace(job, steps=5), name, hparams, True)  # warm-up
+        seconds = runner._train(short, name, hparams, True)[2]
+        variant = f"[{job.specs[0].variant}]" if job.specs[0].variant else ""
+        config = job.resolved_config()
+        rows.append({
+            "network": f"{job.task}:{job.config} {name}{variant} {config.hidden}x{config.depth}",
+            "flop_per_step": _flop_per_step(job, name, job.specs[0].hparams),
+            "steps": config.steps,
+            "steps_per_s": timed_steps / seconds,
+            "teacher": teacher is not None,
+        })  # fmt: skip
+    return peak, rows
+
+
+def print_roofline(peak: float, rows: list[dict], *, seeds: int, cores: int, full: bool) -> None:
+    """``roofline``'s rows as a table, then the whole run's FLOP floor against its time at the
+    measured rates (``seeds`` seeds of every network, spread evenly over ``cores`` workers)."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    run = "python -m toyexp" + (" --full" if full else "")
+    print(f"{run}: one seed of each network, one thread; float32 matmul peak {peak:.0f} GFLOP/s; "
+          f"1-minute load {load:.2f}")  # fmt: skip
+    head = f"{'network':44s} {'MFLOP/step':>10s} {'steps/s':>8s} {'GFLOP/s':>8s} {'of peak':>7s}"
+    print(head + "\n" + "-" * len(head))
+    flop = seconds = 0.0
+    for row in rows:
+        rate = row["flop_per_step"] * row["steps_per_s"] / 1e9
+        mark = " (teacher's forward passes included)" if row["teacher"] else ""
+        print(f"{row['network']:44s} {row['flop_per_step'] / 1e6:10.2f} "
+              f"{row['steps_per_s']:8.0f} {rate:8.2f} {rate / peak:7.1%}{mark}")  # fmt: skip
+        flop += seeds * row["steps"] * row["flop_per_step"]
+        seconds += seeds * row["steps"] / row["steps_per_s"]
+    floor = flop / (cores * peak * 1e9)
+    print(f"\n{run}, {seeds} seeds: {flop / 1e12:.1f} TFLOP counted; at the matmul peak on "
+          f"{cores} cores {floor / 60:.2f} min; at the rates above {seconds / cores / 60:.1f} min "
+          f"of training ({flop / seconds / 1e9:.1f} GFLOP/s per core, "
+          f"{flop / seconds / 1e9 / peak:.1%} of peak)")  # fmt: skip
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.bench",
@@ -144,7 +236,16 @@ def main(argv=None) -> None:
         help="how far float rounding (the fused update, batched seeds) carries a trained toy "
         "network, against a 1e-6 change of the learning rate",
     )
+    parser.add_argument(
+        "--roofline",
+        action="store_true",
+        help="FLOP per step and GFLOP/s of every network against the matmul peak, and the run's "
+        "FLOP floor on 2 cores",
+    )
+    parser.add_argument("--full", action="store_true", help="with --roofline: the --full run")
     args = parser.parse_args(argv)
+    if args.full and not args.roofline:
+        parser.error("--full goes with --roofline")
     if args.steps is not None and args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     torch.set_num_threads(1)
@@ -153,6 +254,9 @@ def main(argv=None) -> None:
         for row in rounding():
             cells = " ".join(f"{v:.5f}" for v in row["l2"])
             print(f"{row['steps']:5d} steps  {row['trained']:32s} {cells}")
+        return
+    if args.roofline:
+        print_roofline(*roofline(args.full, args.steps or 200), seeds=3, cores=2, full=args.full)
         return
     if args.batching:
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

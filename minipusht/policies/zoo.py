@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import shutil
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 
 from minipusht.policies.chunk import TrainConfig
@@ -68,10 +69,28 @@ def entry(objective: str, seed: int = 0, dataset: str = DEFAULT_DATA, **changes)
     return Entry(replace(TrainConfig(objective=objective), **changes), dataset, seed)
 
 
-def is_cached(e: Entry) -> bool:
+@lru_cache(maxsize=64)
+def _verified_sha256(name: str, version: tuple) -> str:
     from minipusht import data
 
-    return find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed) is not None
+    return data.load(name).sha256
+
+
+def dataset_sha256(name: str) -> str:
+    """``data.load(name).sha256``, loaded and verified once per process for each version of the
+    file behind ``name`` (its path, size and modification time): a listing of many entries of
+    one dataset checksums it once, and a dataset rewritten on disk is read again."""
+    from minipusht import data
+
+    path = data.resolve(name)
+    if not path.exists():  # load says why
+        return data.load(name).sha256
+    stat = path.stat()
+    return _verified_sha256(str(name), (str(path), stat.st_size, stat.st_mtime_ns))
+
+
+def is_cached(e: Entry) -> bool:
+    return find_checkpoint(e.config, dataset_sha256(e.dataset), e.seed) is not None
 
 
 def train_seconds(e: Entry) -> float | None:
@@ -79,9 +98,7 @@ def train_seconds(e: Entry) -> float | None:
     time of its ``fit``, with as many jobs beside it as were running then."""
     import torch
 
-    from minipusht import data
-
-    path = find_checkpoint(e.config, data.load(e.dataset).sha256, e.seed)
+    path = find_checkpoint(e.config, dataset_sha256(e.dataset), e.seed)
     if path is None:
         return None
     return float(torch.load(path, map_location="cpu", weights_only=True)["train_seconds"])

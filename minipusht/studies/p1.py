@@ -26,8 +26,6 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
-
 from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.chunk import TrainConfig
@@ -224,25 +222,16 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Score and success per objective (``report.bars``: mean ± std over seeds, the 95% interval,
+    one dot per seed), with the paper's Push-T score ranges beside the score bars."""
     names = [r["objective"] for r in summary]
-    x = np.arange(len(names))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    by_n = [{**r, "n": r["seeds"]} for r in summary]  # report.bars counts seeds as "n"
+    fig, axes = report.figure(1, 2, figsize=(10, 3.6), sharey=True)
     for ax, key, title in (
         (axes[0], "score", "score (the paper's metric: mean max reward)"),
         (axes[1], "success", "success (coverage > 0.95)"),
     ):
-        means = [r[f"{key}_mean"] for r in summary]
-        stds = [r[f"{key}_std"] for r in summary]
-        ax.bar(x, means, 0.55, yerr=stds, capsize=4, color="#8fb3d9", edgecolor="#33577a")
-        report.interval_bars(ax, x, summary, key)
-        for i, name in enumerate(names):
-            values = [r[key] for r in rows if r["objective"] == name]
-            ax.plot(np.full(len(values), i), values, "k.", ms=5)
+        report.bars(ax, names, by_n, key, rows, "objective", width=0.55)
         if key == "score":  # the paper's ranges, same task and metric: best, last-5 average
             for i, name in enumerate(names):
                 for k, (lo, hi) in enumerate(PAPER_RANGES.get(name, ())):
@@ -253,13 +242,6 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
                 ax.plot([], [], "o-", mfc="white", color=("tab:red", "darkred")[k],
                         label=f"paper, Push-T state: {label}")  # fmt: skip
             ax.legend(fontsize=7, loc="lower left")
-        ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=8)
         ax.set_ylim(0, 1.05)
-        ax.set_title(
-            f"Push-T, {title}\nmean ± std over seeds (dark band: 95% interval), dots = seeds",
-            fontsize=9,
-        )
-        ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        ax.set_title(f"Push-T, {title}\nbars: mean over seeds, dots: seeds", fontsize=9)
+    report.save(fig, path)
