@@ -355,21 +355,20 @@ def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]
     return printed, summary
 
 
+def cli_jobs(args: argparse.Namespace) -> list:
+    """The networks the command trains for ``args`` (``parse_args``'s), one ``runner.Job``
+    each, longest first."""
+    return make_jobs(args.task, args.objectives, seeds=args.seeds, steps=args.steps,
+                     conds=args.conds, losses=args.losses, full=args.full)  # fmt: skip
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
     if args.device is not None:  # read by every training process (toyexp.train.training_device)
         os.environ[train.DEVICE_VARIABLE] = args.device
     start = time.perf_counter()
-    jobs = make_jobs(
-        args.task,
-        args.objectives,
-        seeds=args.seeds,
-        steps=args.steps,
-        conds=args.conds,
-        losses=args.losses,
-        full=args.full,
-    )
+    jobs = cli_jobs(args)
     results = execute(
         jobs, args.jobs, not args.quiet, timed=args.shortcuts, sequential=args.sequential
     )

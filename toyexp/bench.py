@@ -166,11 +166,17 @@ def _flop_per_step(job, name: str, hparams: dict) -> int:
     return int(counter.get_total_flops())
 
 
-def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, list[dict]]:
-    """``(fp32 matmul peak in GFLOP/s, one row per network of one seed of the default run, or
-    of --full)``: each row has the network, its counted FLOP per step, its run steps, and the
-    steps/s of ``timed_steps`` steps of ``fit`` (fused Adam, as the runner trains), one thread."""
-    jobs = make_jobs(["all"], [], seeds=[0], steps=[None], conds=None, losses=["l2"], full=full)
+def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, int, list[dict]]:
+    """``(fp32 matmul peak in GFLOP/s, seeds, one row per network of seed 0)`` for the networks
+    ``python -m toyexp`` (or ``--full``) trains: each row has the network, its counted FLOP per
+    step, its run steps, and the steps/s of ``timed_steps`` steps of ``fit`` (fused Adam, as
+    the runner trains it alone), one thread."""
+    from .__main__ import cli_jobs, parse_args
+
+    args = parse_args(["--full"] if full else [])
+    seeds = len(args.seeds)
+    args.seeds = [args.seeds[0]]
+    jobs = cli_jobs(args)
     peak, rows = matmul_peak_gflops(), []
     for job in jobs:
         name, hparams = job.specs[0].name, job.specs[0].hparams
@@ -183,37 +189,63 @@ def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, list[di
         variant = f"[{job.specs[0].variant}]" if job.specs[0].variant else ""
         config = job.resolved_config()
         rows.append({
-            "network": f"{job.task}:{job.config} {name}{variant} {config.hidden}x{config.depth}",
+            "network": f"{job.task}:{job.config} {name}{variant} {config.hidden}x{config.depth} "
+                       f"{job.cond} {job.loss}",
             "flop_per_step": _flop_per_step(job, name, job.specs[0].hparams),
             "steps": config.steps,
             "steps_per_s": timed_steps / seconds,
             "teacher": teacher is not None,
         })  # fmt: skip
-    return peak, rows
+    return peak, seeds, rows
 
 
-def print_roofline(peak: float, rows: list[dict], *, seeds: int, cores: int, full: bool) -> None:
+def layer_costs(rows: int, width: int, repeats: int = 500) -> dict[str, float]:
+    """Microseconds of one ``nn.Linear(width, width)`` forward and backward on ``rows`` rows
+    (best of 5 x ``repeats``, one thread) against its three matmuls alone (the forward and the
+    two gradients), and of a tanh GELU and a layer norm forward on the same activations: where
+    the time of a small network's step goes besides its FLOP."""
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(rows, width, generator=gen, requires_grad=True)
+    layer, grad = torch.nn.Linear(width, width), torch.randn(rows, width, generator=gen)
+    w, xd = layer.weight.detach(), x.detach()
+
+    def each(fn) -> float:
+        for _ in range(20):
+            fn()
+        best = min(_seconds(lambda: [fn() for _ in range(repeats)]) for _ in range(5))
+        return 1e6 * best / repeats
+
+    return {
+        "linear forward + backward": each(lambda: layer(x).backward(grad)),
+        "its three matmuls alone": each(lambda: (xd @ w.t(), grad @ w, grad.t() @ xd)),
+        "tanh GELU forward": each(lambda: torch.nn.functional.gelu(xd, approximate="tanh")),
+        "layer norm forward": each(lambda: torch.nn.functional.layer_norm(xd, (width,))),
+    }
+
+
+def print_roofline(peak: float, seeds: int, rows: list[dict], *, cores: int, full: bool) -> None:
     """``roofline``'s rows as a table, then the whole run's FLOP floor against its time at the
     measured rates (``seeds`` seeds of every network, spread evenly over ``cores`` workers)."""
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     run = "python -m toyexp" + (" --full" if full else "")
     print(f"{run}: one seed of each network, one thread; float32 matmul peak {peak:.0f} GFLOP/s; "
           f"1-minute load {load:.2f}")  # fmt: skip
-    head = f"{'network':44s} {'MFLOP/step':>10s} {'steps/s':>8s} {'GFLOP/s':>8s} {'of peak':>7s}"
+    head = f"{'network':62s} {'MFLOP/step':>10s} {'steps/s':>8s} {'GFLOP/s':>8s} {'of peak':>7s}"
     print(head + "\n" + "-" * len(head))
     flop = seconds = 0.0
     for row in rows:
         rate = row["flop_per_step"] * row["steps_per_s"] / 1e9
         mark = " (teacher's forward passes included)" if row["teacher"] else ""
-        print(f"{row['network']:44s} {row['flop_per_step'] / 1e6:10.2f} "
+        print(f"{row['network']:62s} {row['flop_per_step'] / 1e6:10.2f} "
               f"{row['steps_per_s']:8.0f} {rate:8.2f} {rate / peak:7.1%}{mark}")  # fmt: skip
         flop += seeds * row["steps"] * row["flop_per_step"]
         seconds += seeds * row["steps"] / row["steps_per_s"]
     floor = flop / (cores * peak * 1e9)
+    rate = flop / seconds / 1e9
     print(f"\n{run}, {seeds} seeds: {flop / 1e12:.1f} TFLOP counted; at the matmul peak on "
-          f"{cores} cores {floor / 60:.2f} min; at the rates above {seconds / cores / 60:.1f} min "
-          f"of training ({flop / seconds / 1e9:.1f} GFLOP/s per core, "
-          f"{flop / seconds / 1e9 / peak:.1%} of peak)")  # fmt: skip
+          f"{cores} cores {floor / 60:.2f} min; at the rates above, every network alone, "
+          f"{seconds / cores / 60:.1f} min of training ({rate:.1f} GFLOP/s per core, "
+          f"{rate / peak:.1%} of peak)")  # fmt: skip
 
 
 def main(argv=None) -> None:
@@ -256,7 +288,11 @@ def main(argv=None) -> None:
             print(f"{row['steps']:5d} steps  {row['trained']:32s} {cells}")
         return
     if args.roofline:
-        print_roofline(*roofline(args.full, args.steps or 200), seeds=3, cores=2, full=args.full)
+        print_roofline(*roofline(args.full, args.steps or 200), cores=2, full=args.full)
+        width = 256 if args.full else 64
+        costs = layer_costs(50, width)
+        print(f"one layer of {width} on 50 rows, one thread: "
+              + "; ".join(f"{k} {v:.0f} us" for k, v in costs.items()))  # fmt: skip
         return
     if args.batching:
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
