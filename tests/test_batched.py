@@ -133,3 +133,19 @@ def test_the_roofline_counts_a_training_step_of_forward_and_backward_matmuls():
     step = bench._flop_per_step(job, "regression", {})
     assert 2 * forward < step <= 3 * forward
     assert bench._flop_per_step(job, "mip", {}) == 2 * step
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--full"], "--full goes with --roofline"),
+        (["--roofline", "--task", "lie"], "--roofline times the whole run"),
+        (["--steps", "0"], "--steps must be >= 1"),
+    ],
+)
+def test_bench_cli_refuses_options_it_would_ignore(argv, message, capsys):
+    from toyexp import bench
+
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main(argv)
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err

@@ -257,7 +257,13 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--task", nargs="+", default=["all"], choices=["all", *tasks.TASKS], help="tasks to time"
     )
-    parser.add_argument("--steps", type=int, default=None, help="override the training steps")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="override the training steps (with --roofline: the steps timed per network, "
+        "default 200)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the timed networks")
     parser.add_argument(
         "--batching", action="store_true", help="time the optimiser and seed-batching options"
@@ -278,6 +284,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.full and not args.roofline:
         parser.error("--full goes with --roofline")
+    if args.roofline and (args.task != ["all"] or args.batching or args.rounding):
+        parser.error("--roofline times the whole run: it takes no --task, --batching, --rounding")
     if args.steps is not None and args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     torch.set_num_threads(1)
