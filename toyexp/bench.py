@@ -41,6 +41,11 @@ from . import nets, objectives, runner, tasks, train
 from .runner import make_jobs, run_job, task_configs
 
 
+def _load_average() -> float:
+    """The 1-minute load average (nan where the OS has none), printed beside timings."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
 def _best(fn, repeats: int = 3) -> float:
     fn()  # warm-up
     best = float("inf")
@@ -106,15 +111,7 @@ def matmul_peak_gflops(size: int = 1024, repeats: int = 5, dtype: str = "fp32") 
     gen = torch.Generator().manual_seed(0)
     torch_dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
     a, b = (torch.randn(size, size, generator=gen).to(torch_dtype) for _ in range(2))
-    a @ b  # warm-up
-    best = min(_seconds(lambda: a @ b) for _ in range(repeats))
-    return 2 * size**3 / best / 1e9
-
-
-def _seconds(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
+    return 2 * size**3 / _best(lambda: a @ b, repeats) / 1e9
 
 
 def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
@@ -149,21 +146,18 @@ def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
 
 
 def _flop_per_step(job, name: str, hparams: dict) -> int:
-    """FLOP (matmuls) of one training step of ``job``'s network for objective ``name``: its loss
-    on one batch and the backward; a distilled objective's teacher forward passes included."""
-    from torch.utils.flop_counter import FlopCounterMode
-
+    """FLOP (matmuls) of one training step of ``job``'s network for objective ``name`` on one
+    batch of its data (``train.flop_per_step``; a distilled objective's teacher forward passes
+    included)."""
     module, data = objectives.get(name), runner.task_data(job.task, job.config)
     batch = min(job.resolved_config().batch_size, data.train_obs.shape[0])
-    obs, act = data.train_obs[:batch], data.train_act[:batch]
     extra = {}
     if getattr(module, "TEACHER", None) is not None:
         teacher = runner.network(job, objectives.get(module.TEACHER)).requires_grad_(False)
         extra = {"teacher": teacher}
-    net, gen = runner.network(job, module), torch.Generator().manual_seed(0)
-    with FlopCounterMode(display=False) as counter:
-        module.loss(net, obs, act, generator=gen, norm=job.loss, **hparams, **extra).backward()
-    return int(counter.get_total_flops())
+    obs, act = data.train_obs[:batch], data.train_act[:batch]
+    net = runner.network(job, module)
+    return train.flop_per_step(module, net, obs, act, norm=job.loss, **hparams, **extra)
 
 
 def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, int, list[dict]]:
@@ -201,19 +195,16 @@ def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, int, li
 
 def layer_costs(rows: int, width: int, repeats: int = 500) -> dict[str, float]:
     """Microseconds of one ``nn.Linear(width, width)`` forward and backward on ``rows`` rows
-    (best of 5 x ``repeats``, one thread) against its three matmuls alone (the forward and the
-    two gradients), and of a tanh GELU and a layer norm forward on the same activations: where
-    the time of a small network's step goes besides its FLOP."""
+    (best of 5 x ``repeats`` after as many to warm up, one thread) against its three matmuls
+    alone (the forward and the two gradients), and of a tanh GELU and a layer norm forward on
+    the same activations: where the time of a small network's step goes besides its FLOP."""
     gen = torch.Generator().manual_seed(0)
     x = torch.randn(rows, width, generator=gen, requires_grad=True)
     layer, grad = torch.nn.Linear(width, width), torch.randn(rows, width, generator=gen)
     w, xd = layer.weight.detach(), x.detach()
 
     def each(fn) -> float:
-        for _ in range(20):
-            fn()
-        best = min(_seconds(lambda: [fn() for _ in range(repeats)]) for _ in range(5))
-        return 1e6 * best / repeats
+        return 1e6 * _best(lambda: [fn() for _ in range(repeats)], 5) / repeats
 
     return {
         "linear forward + backward": each(lambda: layer(x).backward(grad)),
@@ -226,7 +217,7 @@ def layer_costs(rows: int, width: int, repeats: int = 500) -> dict[str, float]:
 def print_roofline(peak: float, seeds: int, rows: list[dict], *, cores: int, full: bool) -> None:
     """``roofline``'s rows as a table, then the whole run's FLOP floor against its time at the
     measured rates (``seeds`` seeds of every network, spread evenly over ``cores`` workers)."""
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    load = _load_average()
     run = "python -m toyexp" + (" --full" if full else "")
     print(f"{run}: one seed of each network, one thread; float32 matmul peak {peak:.0f} GFLOP/s; "
           f"1-minute load {load:.2f}")  # fmt: skip
@@ -303,7 +294,7 @@ def main(argv=None) -> None:
               + "; ".join(f"{k} {v:.0f} us" for k, v in costs.items()))  # fmt: skip
         return
     if args.batching:
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        load = _load_average()
         print(f"{args.steps or 300} steps, one thread, best of 3; 1-minute load {load:.2f}")
         for row in batching(args.steps or 300):
             base = row["one seed, foreach"]
@@ -346,7 +337,7 @@ def main(argv=None) -> None:
     for name, seconds in per_task.items():
         print(f"{name:24s} {seconds:7.1f} s per seed -> {3 * seconds / 60:5.1f} min for 3 seeds")
     total = sum(per_task.values())
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    load = _load_average()
     print(
         f"all timed networks: {total:.0f} s; a 3-seed run with one worker needs about "
         f"{3 * total / 60:.1f} min plus reporting. Wall time {time.perf_counter() - start:.0f} s, "

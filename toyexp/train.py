@@ -156,6 +156,26 @@ def fit(
     return history
 
 
+def flop_per_step(
+    objective: str | ModuleType,
+    net: torch.nn.Module,
+    obs: torch.Tensor,
+    act: torch.Tensor,
+    **hparams,
+) -> int:
+    """FLOP of one training step of ``net`` on the batch ``(obs, act)``: ``objective.loss``
+    (with ``hparams``, e.g. a distilled objective's ``teacher``, whose forward passes count) and
+    its backward, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the
+    optimiser's and the elementwise work are left out). Noise is drawn from a fixed seed."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    module = objectives.get(objective)
+    generator = torch.Generator(device=obs.device).manual_seed(0)
+    with FlopCounterMode(display=False) as counter:
+        module.loss(net, obs, act, generator=generator, **hparams).backward()
+    return int(counter.get_total_flops())
+
+
 def fit_seeds(
     objective: str | ModuleType,
     nets: list[torch.nn.Module],

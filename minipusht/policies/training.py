@@ -34,6 +34,7 @@ from minipusht.policies.chunk import (
 )
 from toyexp import objectives
 from toyexp.train import DEVICE_VARIABLE, fit, training_device  # noqa: F401 (re-exported)
+from toyexp.train import flop_per_step as count_step_flop
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
@@ -230,10 +231,8 @@ def train(
 
 def flop_per_step(config: TrainConfig) -> int:
     """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
-    batch, counted by ``torch.utils.flop_counter`` (matmuls and convolutions; the optimiser's
-    and the elementwise work are left out, a few per cent here)."""
-    from torch.utils.flop_counter import FlopCounterMode
-
+    batch of random data (``toyexp.train.flop_per_step``: matmuls and convolutions; the
+    optimiser's and the elementwise work are left out, a few per cent here)."""
     net = ChunkPolicy.build_net(config)
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
@@ -242,9 +241,6 @@ def flop_per_step(config: TrainConfig) -> int:
     if getattr(objective, "TEACHER", None) is not None:  # the teacher's forward passes count
         teacher = ChunkPolicy.build_net(replace(config, objective=objective.TEACHER, variant=None))
         extra = {"teacher": teacher.requires_grad_(False)}
-    with FlopCounterMode(display=False) as counter:
-        loss = objective.loss(
-            net, obs, act, generator=gen, norm=config.loss, **config.loss_kwargs(), **extra
-        )
-        loss.backward()
-    return int(counter.get_total_flops())
+    return count_step_flop(
+        objective, net, obs, act, norm=config.loss, **config.loss_kwargs(), **extra
+    )
