@@ -88,7 +88,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     from minipusht.policies.chunk import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
     from toyexp import objectives
     from toyexp.objectives.flow import TIME_SAMPLINGS
-    from toyexp.train import LR_SCHEDULES, PRECISIONS
+    from toyexp.train import LOSS_REDUCTIONS, LR_SCHEDULES, PRECISIONS
 
     choices = {
         "loss": ["l2", "l1"],
@@ -100,6 +100,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         "arch": list(ARCHS),
         "time_sampling": list(TIME_SAMPLINGS),
         "precision": list(PRECISIONS),
+        "loss_reduction": list(LOSS_REDUCTIONS),
     }
     helps = {
         "variant": "objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
@@ -117,6 +118,9 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         "ema_warmup": "ramp the EMA decay up as (1 + n) / (10 + n)",
         "warmup": "fraction of the steps spent warming the learning rate up",
         "lr_final": "decayed learning rate at the end, as a fraction of --lr",
+        "loss_reduction": "sum: the error summed over the chunk (the paper's equations); "
+        "horizon_mean: averaged over its horizon (the authors' code)",
+        "loss_scale": "factor on the loss before the backward pass and any clipping",
         "precision": "training arithmetic (bf16: bfloat16 autocast, ~2.5x faster on AVX-512 BF16)",
     }
     for f in fields(TrainConfig):

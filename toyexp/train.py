@@ -16,6 +16,17 @@ averaged ones under EMA) every ``callback_every`` steps, for learning curves.
 (``toyexp.batched``): each ends where its own ``fit`` would, up to float rounding.
 ``python -m toyexp.bench --batching`` measures what that, and Adam's ``fused`` update, buy.
 
+Loss conventions: ``loss_reduction="sum"`` (the default) keeps each objective's loss as its file
+defines it, the error summed over every action dimension, a chunk ``(H, A)`` counting ``H * A``
+(``toyexp.objectives._common.error``), as in the paper's equations. ``"horizon_mean"`` is the
+authors' public code's: summed over the last axis (the action's own dimensions) and averaged
+over the others, i.e. the summed loss divided by ``H``; flat actions are unchanged.
+``loss_scale`` multiplies the loss before the backward pass (their config's ``loss_scale``). Both
+matter only where something in the update is not scale-free: with gradient clipping (the clip
+acts on the scaled gradient) and, slightly, through Adam's ``eps``; Adam's step is otherwise
+invariant to a constant factor on the loss. The history records the loss under the reduction,
+before the scale.
+
 ``precision="bf16"`` runs each loss (forward, and so the backward) under bfloat16 autocast:
 matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision). On CPUs with
 bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is ~2.5x faster; the
@@ -53,6 +64,18 @@ def training_device(device: str | None = None) -> torch.device:
 
 
 PRECISIONS = ("fp32", "bf16")
+LOSS_REDUCTIONS = ("sum", "horizon_mean")  # ours (the paper's equations), the authors' code's
+
+
+def reduction_divisor(act: torch.Tensor, loss_reduction: str) -> int:
+    """What the summed loss is divided by under ``loss_reduction``: 1 for ``"sum"``; for
+    ``"horizon_mean"`` the product of ``act``'s dimensions between the batch and the last one
+    (a chunk ``(B, H, A)``: ``H``; flat ``(B, A)``: 1)."""
+    if loss_reduction not in LOSS_REDUCTIONS:
+        raise ValueError(
+            f"unknown loss_reduction {loss_reduction!r}; valid: {', '.join(LOSS_REDUCTIONS)}"
+        )
+    return math.prod(act.shape[1:-1]) if loss_reduction == "horizon_mean" else 1
 
 
 def lr_factor(step: int, steps: int, schedule: str, warmup: float, final: float) -> float:
@@ -98,6 +121,8 @@ def fit(
     lr_final: float = 0.0,
     grad_clip: float | None = None,
     precision: str = "fp32",
+    loss_reduction: str = "sum",
+    loss_scale: float = 1.0,
     fused: bool = False,
     callback: Callable[[int, torch.nn.Module], None] | None = None,
     callback_every: int = 0,
@@ -121,6 +146,9 @@ def fit(
         lr_final: the decayed rate at the last step, as a fraction of ``lr``.
         grad_clip: clip the gradient's global norm to this (None: no clipping).
         precision: ``"fp32"``, or ``"bf16"`` for bfloat16 autocast of the loss (see above).
+        loss_reduction: ``"sum"`` (the objective's loss as defined) or ``"horizon_mean"`` (the
+            authors' code's: divided by the chunk length ``H``; see above).
+        loss_scale: factor on the loss before the backward pass (1: none; see above).
         fused: Adam's fused update (one kernel per parameter) instead of the multi-tensor
             ``foreach`` one: 3-4x faster optimiser steps for small networks, the same update up
             to float rounding (so not bitwise the weights of a ``foreach`` run).
@@ -141,8 +169,11 @@ def fit(
         idx = batches.next()
         return obs[idx], act[idx]
 
+    divisor = reduction_divisor(act, loss_reduction)
+
     def losses(obs_b, act_b):
-        return module.loss(net, obs_b, act_b, generator=generator, **hparams)[None]
+        out = module.loss(net, obs_b, act_b, generator=generator, **hparams)[None]
+        return out if divisor == 1 else out / divisor
 
     def clip(max_norm):
         torch.nn.utils.clip_grad_norm_(net.parameters(), max_norm)
@@ -151,7 +182,7 @@ def fit(
         module, net, batch, losses, clip, steps=steps, lr=lr, ema=ema, ema_warmup=ema_warmup,
         weight_decay=weight_decay, lr_schedule=lr_schedule, warmup=warmup, lr_final=lr_final,
         grad_clip=grad_clip, precision=precision, device=obs.device, fused=fused, callback=callback,
-        callback_every=callback_every, progress=progress,
+        callback_every=callback_every, progress=progress, loss_scale=loss_scale,
     )  # fmt: skip
     return history
 
@@ -194,6 +225,8 @@ def fit_seeds(
     lr_final: float = 0.0,
     grad_clip: float | None = None,
     precision: str = "fp32",
+    loss_reduction: str = "sum",
+    loss_scale: float = 1.0,
     fused: bool = False,
     progress: bool = True,
     **hparams,
@@ -219,6 +252,7 @@ def fit_seeds(
     if len({tuple(o.shape) for o in obs}) > 1 or len({tuple(a.shape) for a in act}) > 1:
         raise ValueError("fit_seeds needs every seed's data of the same shape")
     device = obs[0].device
+    divisor = reduction_divisor(act[0], loss_reduction)
     generators = [torch.Generator(device=device).manual_seed(s) for s in seeds]
     placeholder = torch.Generator(device=device)
     b = min(batch_size, obs[0].shape[0])
@@ -239,7 +273,7 @@ def fit_seeds(
         if out.shape != (k,):
             raise ValueError(f"{module.NAME}: its loss does not reduce through _common.error, "
                              "so fit_seeds cannot split it by seed")  # fmt: skip
-        return out
+        return out if divisor == 1 else out / divisor
 
     def clip(max_norm):
         batched.clip_per_seed(list(model.parameters()), max_norm)
@@ -249,7 +283,7 @@ def fit_seeds(
             module, model, batch, losses, clip, steps=steps, lr=lr, ema=ema,
             ema_warmup=ema_warmup, weight_decay=weight_decay, lr_schedule=lr_schedule,
             warmup=warmup, lr_final=lr_final, grad_clip=grad_clip, precision=precision,
-            device=device, fused=fused, progress=progress,
+            device=device, fused=fused, progress=progress, loss_scale=loss_scale,
         )  # fmt: skip
     batched.unstack_into(model, nets)
     for net in nets:
@@ -294,11 +328,14 @@ class _Batches:
 def _loop(
     module, model, batch, losses, clip, *, steps, lr, ema, ema_warmup, weight_decay,
     lr_schedule, warmup, lr_final, grad_clip, precision, device, fused=False, callback=None,
-    callback_every=0, progress=True,
+    callback_every=0, progress=True, loss_scale=1.0,
 ) -> list[list[float]]:  # fmt: skip
     """The loop ``fit`` and ``fit_seeds`` share: ``batch()`` -> minibatch, ``losses(obs, act)``
-    -> the per-seed losses ``(K,)`` (their sum is minimised), ``clip(max_norm)``; returns the
+    -> the per-seed losses ``(K,)`` (their sum, times ``loss_scale``, is minimised),
+    ``clip(max_norm)``; returns the
     K loss histories and leaves the (averaged, under EMA) weights in ``model``."""
+    if not (math.isfinite(loss_scale) and loss_scale > 0):
+        raise ValueError(f"loss_scale must be a positive number, got {loss_scale}")
     autocast = torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16")
     # foreach: one kernel per operation over all parameters, bitwise equal to the per-tensor
     # loop (PyTorch's default off GPU), a few times faster for many small tensors; fused: one
@@ -324,7 +361,7 @@ def _loop(
         with autocast:
             loss = losses(obs_b, act_b)
         optimizer.zero_grad(set_to_none=True)
-        loss.sum().backward()
+        (loss.sum() if loss_scale == 1.0 else loss.sum() * loss_scale).backward()
         if grad_clip is not None:
             clip(grad_clip)
         optimizer.step()

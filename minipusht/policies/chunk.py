@@ -52,20 +52,26 @@ ADDED_FIELDS = {
     "precision": "fp32",
     "expansion": 1,
     "dropout": 0.0,
+    "loss_reduction": "sum",
+    "loss_scale": 1.0,
 }
 
 # ``python -m minipusht train --preset paper``: the authors' Push-T recipe (their public code's
 # optimisation, MLP network and Push-T task configs), for users with a GPU: 21.3M parameters,
-# 300k steps of batch 1024, about 40 hours on this project's 2 CPU cores. The decay after the
-# warm-up is taken as cosine. Their data are 206 human demonstrations; ours are the scripted
-# expert's. Fields not named keep TrainConfig's defaults; flags given beside the preset win.
+# 300k steps of batch 1024 (``python -m minipusht.bench`` measures a step here). The decay after
+# the warm-up is taken as cosine. Their loss convention comes with it: the error averaged over
+# the chunk's horizon (``loss_reduction="horizon_mean"``), times their Push-T ``loss_scale`` 0.1,
+# before their gradient clipping at norm 10. Their data are 206 human demonstrations; ours are
+# the scripted expert's. Fields not named keep TrainConfig's defaults; flags given beside the
+# preset win.
 PRESETS = {
     "paper": {
         "arch": "mlp", "hidden": 512, "depth": 8, "expansion": 4, "dropout": 0.1,
         "cond": "film", "obs": "state", "action_frame": "absolute", "n_obs": 2,
         "horizon": 16, "batch_size": 1024, "steps": 300_000, "lr": 1e-4,
         "weight_decay": 1e-5, "warmup": 0.2, "lr_schedule": "cosine", "ema": 0.995,
-        "ema_warmup": False, "grad_clip": 10.0,
+        "ema_warmup": False, "grad_clip": 10.0, "loss_reduction": "horizon_mean",
+        "loss_scale": 0.1,
     },
 }  # fmt: skip
 
@@ -79,6 +85,13 @@ class TrainConfig:
     ``arch`` picks the network (``hidden`` is the MLP's width or the U-Net's base channels,
     ``depth`` its blocks or levels); the optimisation fields are ``toyexp.train.fit``'s;
     ``time_sampling`` is flow's law of t in training (ignored by the other objectives).
+
+    The loss convention: by default each objective's loss as the paper writes it, the error
+    summed over every action of the chunk (``loss_reduction="sum"``, ``loss_scale=1``), so that
+    one objective file means one loss on the toy tasks and on Push-T alike. The authors' code
+    averages over the horizon and scales the loss (``--preset paper``); with Adam and no
+    gradient clipping, as in this recipe, the two differ only through Adam's ``eps``
+    (``toyexp.train`` explains why; the results README measures it on Push-T).
     """
 
     objective: str = "mip"
@@ -107,6 +120,8 @@ class TrainConfig:
     precision: str = "fp32"  # or "bf16": bfloat16 autocast in training (toyexp.train.fit)
     expansion: int = 1  # the MLP block's inner width over hidden (the authors' MLP: 4)
     dropout: float = 0.0  # inside each MLP block, training only (the authors' MLP: 0.1)
+    loss_reduction: str = "sum"  # or "horizon_mean": the authors' (toyexp.train.fit)
+    loss_scale: float = 1.0  # factor on the loss before backward (the authors' Push-T: 0.1)
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
@@ -133,6 +148,8 @@ class TrainConfig:
             "lr_final": self.lr_final,
             "grad_clip": self.grad_clip,
             "precision": self.precision,
+            "loss_reduction": self.loss_reduction,
+            "loss_scale": self.loss_scale,
         }
 
     @classmethod

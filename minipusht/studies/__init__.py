@@ -37,6 +37,7 @@ NAMES = (
     "quality",
     "precision",
     "shortcuts",
+    "reduction",
 )
 
 

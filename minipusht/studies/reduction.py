@@ -1,0 +1,52 @@
+"""The loss reduction: ours against the authors' public code's, at the recipe's settings.
+
+    python -m minipusht reduction
+    python -m minipusht reduction --seeds 0 1 2 --out minipusht/results   # the committed results
+
+Not a claim of the paper: a check of a convention the reproduction chose. Each objective's file
+defines its loss as the paper's equation writes it, the error summed over every action of the
+chunk (``loss_reduction="sum"``); the authors' code sums over the action's own dimensions and
+averages over the horizon, the same loss divided by H = 16 (``"horizon_mean"``, see
+``toyexp.train``). The recipe trains with Adam and no gradient clipping, whose step does not see
+a constant factor on the loss but through Adam's ``eps``, so the two should train alike; this
+measures whether they do, for MIP (the paper's method), on the P1 evaluation states
+(``common``). The ``"sum"`` policies are P1's own.
+
+``reduction_paired.csv``: horizon_mean minus sum, paired by seed.
+"""
+
+from __future__ import annotations
+
+from minipusht import report
+from minipusht.policies import zoo
+from minipusht.studies import common
+
+CLAIMS = ()
+SUMMARY = "our loss reduction vs the authors' (not a claim)"
+PAPER: dict = {}
+OBJECTIVES = ("mip",)
+REDUCTIONS = ("sum", "horizon_mean")
+
+
+def needs(seed: int) -> list[zoo.Entry]:
+    return [zoo.entry(o, seed, loss_reduction=r) for o in OBJECTIVES for r in REDUCTIONS]
+
+
+def key(e: zoo.Entry) -> dict:
+    c = e.config
+    label = f"{c.objective} {c.loss_reduction}"
+    return {"label": label, "objective": c.objective, "loss_reduction": c.loss_reduction}
+
+
+def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+    out_dir = common.out_dir("reduction", out_dir)
+    entries = [e for s in seeds for e in needs(s)]
+    rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
+    summary = common.write_tables("reduction", rows, out_dir, ("label",))
+    paired = []
+    for o in OBJECTIVES:
+        mine = [r for r in rows if r["objective"] == o]
+        paired += common.paired_rows(mine, f"{o} sum", "label", comparison="horizon_mean - sum")
+    report.write_csv(out_dir / "reduction_paired.csv", paired)
+    common.outcome_bars(summary, rows, "label", out_dir / "reduction.png", "Loss reduction")
+    return rows
