@@ -7,6 +7,17 @@ Conventions (all objectives):
 - L2 = squared error summed over every action dimension (a chunk counts as H*A dimensions),
   L1 = absolute error summed likewise; both are then averaged over the batch.
 - Every random draw takes the caller's ``torch.Generator``: same generator state, same numbers.
+
+The authors' public code (``shared/reference/authors-mip``, ``mip/losses.py``) reduces otherwise;
+each objective's docstring states its exact conversion, and ``tests/test_authors_reference.py``
+checks it on recorded runs of their code:
+- their ``get_norm`` sums the error over the *last* axis only, and ``torch.mean`` then averages
+  over the batch and the horizon: on a chunk ``(B, H, A)`` their loss is ours divided by H (equal
+  on flat ``(B, A)`` actions). ``lmd_loss`` and ``ctm_loss`` average over every action dimension.
+- every loss is multiplied by ``loss_scale`` (100 in ``mip/config.py``, 0.1 in their
+  ``optimization_default.yaml``) before ``agent.py`` clips the gradient norm at
+  ``grad_clip_norm`` = 10, so the clip acts at a gradient norm of 10 / loss_scale of the unscaled
+  loss (0.1 or 100): the scale changes what clipping does (AdamW alone ignores it, up to eps).
 """
 
 from collections.abc import Sequence

@@ -28,8 +28,12 @@ default, any n >= 1 valid.
 
 Draw order per call of ``loss``: z (shape of ``act``), the (2, B) time pair, then h (B,).
 
-The authors' public code (``ctm``) uses one teacher Euler step of a fixed size dt from s (so
-r = s + dt), no stop-gradient on the target, no DSM term, and divides the error by dt.
+The authors' public code: ``ctm_loss`` is ours at ``solver_steps=1``, ``dsm_weight=0`` and
+h = dt / (t - s) (so r = s + dt), fed s = max(s, t - delta_t) and then t = max(t, s + dt), times
+``loss_scale``, divided by dt^2 and by the number of action dimensions (H A on a chunk), as it
+averages over batch, horizon and action dims, with dt their ``discrete_dt`` = 0.01 and
+``delta_t`` as in ``lmd``. The values agree; their gradient also flows through the target (no
+stop-gradient). ``flow_map_sampler`` is ours.
 
 How it differs from MIP: two training stages (a flow, then the map) over a continuum of (s, t);
 its optimum is the teacher's ODE map, so 2-jump samples follow a | o (claim S1); MIP regresses

@@ -20,8 +20,11 @@ The L1 option replaces the squared error with the absolute error; it has no flow
 derivation (the paper's toy appendix says as much) and is offered for the loss ablation only.
 
 Draw order per call of ``loss``: z (shape of ``act``), then t's draw (shape (B,)).
-The authors' public code takes the L2 norm over the action dimension and squares it, which
-equals the summed squared error used here.
+
+The authors' public code: ``flow_loss`` is ours times ``loss_scale``, divided by H on a chunk
+(their norm sums the last axis only, ``_common``); ``ode_sampler`` is ours, its ``sample_mode``
+"stochastic" our "gaussian" and "zero" our "zero" (their ``optimization_default.yaml`` sets
+"zero"; their Push-T evaluation runs 9, 3 and 1 steps).
 
 Taxonomy: distributional learning, stochasticity injection, supervised iteration (an independent
 regression target for every t).

@@ -21,8 +21,10 @@ default, any n >= 1 valid.
 
 Draw order per call of ``loss``: z (shape of ``act``), then the (2, B) time pair.
 
-The authors' public code (``lmd``) has the same loss with the squared error averaged (not
-summed) over action dimensions, and caps t - s at a ``delta_t``.
+The authors' public code: ``lmd_loss`` is ours times ``loss_scale``, divided by the number of
+action dimensions (H A on a chunk), as it averages the squared error where ours sums, fed
+s = max(s, t - delta_t): it caps t - s at a ``delta_t`` that their Push-T training ramps from
+``min_value`` 0 to ``max_value`` 1 (a warm-up schedule). ``flow_map_sampler`` is ours.
 
 How it differs from MIP: it needs a trained flow first and a continuum of (s, t), and its optimum
 is the teacher's ODE map, so 2-jump samples follow the teacher's a | o (claim S1); MIP trains

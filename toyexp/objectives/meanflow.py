@@ -28,8 +28,12 @@ from x_0 = z, 2 jumps by default, any n >= 1 valid.
 Draw order per call of ``loss``: z (shape of ``act``), the (2, B) time pair, then (B,) uniforms
 deciding t = s.
 
-The authors' public code (``mf``) writes the identity for X instead of u, with a stop-gradient
-on the x-derivative only, and adds a separate flow-matching term at independent times.
+The authors' public code: ``mf_loss`` is ``flow``'s loss at its own t plus ours at
+``equal_fraction=0``, one z for both, times ``loss_scale``, divided by H on a chunk
+(``_common``), fed s = max(s, t - delta_t) (``delta_t`` as in ``lmd``). It writes the identity
+for X = x + (t - s) u, d/ds X + (dX/dx)(a - z) = 0, whose residual is minus ours, with a
+stop-gradient on the x-derivative only: the values agree, and their gradient flows through the
+u and d/ds u of the target. ``flow_map_sampler`` is ours.
 
 How it differs from MIP: the target is a continuum of noise levels (every s, every gap t - s)
 and a self-referential JVP target, whose optimum is the map of flow's ODE, so 2-jump samples

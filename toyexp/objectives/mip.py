@@ -18,10 +18,14 @@ where the second pass saw little or no data (claim T3).
 
 Draw order per call of ``loss``: z (shape of ``act``).
 
-The authors' public code differs: its interpolant is a + (1 - t*) z (no t* on a), inference
-feeds a0_hat unscaled, and the two terms are weighted 1/t*^2 and 1/(1 - t*)^2 (so the second pass
-weighs ~81x more than the first), and its "L1" is the squared L1 norm. Here the paper's
-equation, equal weights, is the default.
+The authors' public code differs. Their ``mip_loss`` is ours fed z + a in place of z, with the
+terms weighted 1/t*^2 and 1/(1 - t*)^2 (L2) or 1/t* and 1/(1 - t*) (L1), times ``loss_scale``,
+divided by H on a chunk (``_common``): its interpolant is a + (1 - t*) z (no t* on a), and its
+second pass weighs 81x (L2) or 9x (L1) more than the first. Their default sampler,
+``mip_sampler``, feeds a0_hat unscaled (``mip_obs``'s rule); ``mip_origin_sampler`` is ours.
+The "original form" their comments offer, ``mip_origin_loss`` (``mip_obs`` at
+``obs_noise=0``) with ``mip_origin_sampler``, feeds t* a0_hat ~ t*^2 a to a second pass trained
+on ~ t* a. Here the paper's equation, equal weights, is the default.
 
 Taxonomy: stochasticity injection and supervised iteration, no distributional learning.
 """

@@ -18,6 +18,11 @@ performance (claim C3).
 
 Draw order per call of ``loss``: z_o (shape of ``obs``), then z (shape of ``act``).
 
+The authors' public code: ``mip_origin_loss`` is ours at ``obs_noise=0`` with the terms weighted
+1/t*^2 and 1/(1 - t*)^2 (L2) or 1/t* and 1/(1 - t*) (L1), times ``loss_scale``, divided by H on a
+chunk (``_common``), and ``mip_sampler`` is ours. Their comments pair that loss with
+``mip_origin_sampler`` instead, which feeds t* p ~ t*^2 a where training had ~ t* a (``mip``).
+
 Taxonomy: stochasticity injection and supervised iteration, no distributional learning.
 """
 

@@ -7,6 +7,9 @@ shares the generative policies' architecture (the paper's controlled comparison)
 optimum under L2 is the conditional mean E[a | o] (claim T1); under L1 it is the conditional
 median. Inference is one network call with the same zero input.
 
+The authors' public code: ``regression_loss`` is ours times ``loss_scale``, divided by H on a
+chunk (``_common``); ``regression_sampler`` is ours.
+
 Taxonomy: no distributional learning, no stochasticity injection, no supervised iteration.
 """
 

@@ -27,6 +27,10 @@ input stays 0, || pi_theta(o, I_t, 0) - a ||, and sampling runs the integrator a
 network fed a_s itself (the kind of input it saw in training) instead of s * a_s. Its optimum is
 E[a | o, I_t = x] averaged over the unknown t, a denoiser rather than the conditional mean.
 
+The authors' public code: ``straight_flow_loss`` is ours times ``loss_scale``, divided by H on a
+chunk (``_common``), and ``regression_sampler`` is ours at ``nfe = 1`` with z = 0 (they have no
+multi-step SF sampler and no ``interpolant_input`` loss).
+
 Taxonomy: stochasticity injection only.
 """
 

@@ -21,10 +21,14 @@ the first pass sees z, so its optimum is E[a | o] + ((1 - t*) / t*) z, and the s
 t* a0_hat + (1 - t*) z = t* E[a | o] + 2 (1 - t*) z carries twice the training noise.
 
 Which version the paper's figures used is not stated. The appendix is introduced as the formal
-description of the training of all variants, so the ablation tables likely used it. The
-authors' public code is a third version (first pass from z trained to a + (1 - t*) z' with an
-independent z', second pass on a + (1 - t*) z', weights 1/t*^2 and 1/(1 - t*)^2, and sampling
-with a zero first input and no noise), documented here but not implemented.
+description of the training of all variants, so the ablation tables likely used it.
+
+The authors' public code is a third version, documented here but not implemented: ``tsd_loss``
+trains the first pass from z to a + (1 - t*) z' with an independent z', the second on
+a + (1 - t*) z', with its terms weighted 1/t*^2 and 1/(1 - t*)^2 (L2) or 1/t* and 1/(1 - t*)
+(L1), times ``loss_scale``, divided by H on a chunk (``_common``). Their sampler,
+``mip_sampler``, is ours at ``variant="appendix"`` with ``noise="zero"``: a zero first input,
+and the first output fed to the second pass unscaled.
 
 ``nfe = 1`` returns the first pass as an action estimate: as is for "main" (trained to
 I_t* / t*), divided by t* for "appendix" (trained to t* a).
