@@ -18,6 +18,9 @@ checks it on recorded runs of their code:
   ``optimization_default.yaml``) before ``agent.py`` clips the gradient norm at
   ``grad_clip_norm`` = 10, so the clip acts at a gradient norm of 10 / loss_scale of the unscaled
   loss (0.1 or 100): the scale changes what clipping does (AdamW alone ignores it, up to eps).
+Training can take their convention instead of ours: ``toyexp.train.fit(...,
+loss_reduction="horizon_mean", loss_scale=...)``, as ``python -m minipusht train --preset paper``
+does.
 """
 
 from collections.abc import Sequence
