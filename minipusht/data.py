@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 
 from minipusht import ENV_ID
 from minipusht.expert import STYLES, Expert, ExpertConfig, run_episode
+from toyexp import files
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
@@ -119,9 +120,7 @@ def save(ds: Dataset, path: str | Path) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, sha256=np.array(digest), **arrays)
-    partial = path.with_name(path.name + ".tmp")  # written whole, then renamed
-    partial.write_bytes(buffer.getvalue())
-    partial.replace(path)
+    files.write_bytes(path, buffer.getvalue())  # written whole, then renamed
     ds.sha256 = digest
     return digest
 
@@ -183,6 +182,17 @@ def prefix(ds: Dataset, episodes: int) -> Dataset:
     return out
 
 
+def regenerate_hint(path: str | Path) -> str:
+    """How to remake the dataset file ``path``: the ``collect`` command its name implies."""
+    match = NAME.fullmatch(Path(path).stem)
+    if match is None:
+        return "delete it and write it again with `python -m minipusht collect --out PATH ...`"
+    return (
+        f"delete it and regenerate it with `python -m minipusht collect --style {match['style']} "
+        f"--seed {match['seed']} --episodes {match['episodes']} --out {path}`"
+    )
+
+
 def load(name_or_path: str | Path) -> Dataset:
     """Load and verify a dataset (``ValueError`` if the stored checksum does not match).
 
@@ -194,18 +204,22 @@ def load(name_or_path: str | Path) -> Dataset:
     if larger is not None and not (DATA_DIR / f"{name_or_path}.npz").exists():
         return prefix(load(larger[0]), larger[1])
     path = resolve(name_or_path)
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {key: f[key] for key in ARRAY_KEYS}
-            stored = str(f["sha256"])
-    except (ValueError, OSError, KeyError) as error:  # not an .npz, or not one of ours
-        raise ValueError(
-            f"{path}: not a minipusht dataset (expected an .npz written by `python -m minipusht "
-            f"collect` with arrays {', '.join(ARRAY_KEYS)} and sha256): {error}"
+    fix = regenerate_hint(path)
+    try:  # empty, truncated, not an .npz, or not one of ours: one line with the fix
+        arrays = files.read_npz(path, (*ARRAY_KEYS, "sha256"), fix)
+    except files.UnreadableFile as error:
+        raise files.UnreadableFile(
+            path,
+            f"not a minipusht dataset (expected an .npz written by `python -m minipusht collect` "
+            f"with arrays {', '.join(ARRAY_KEYS)} and sha256): {error.reason}",
+            fix,
         ) from None
+    stored = str(arrays.pop("sha256"))
     digest = content_digest(arrays)
     if digest != stored:
-        raise ValueError(f"{path}: checksum mismatch (stored {stored[:12]}, data {digest[:12]})")
+        raise files.UnreadableFile(
+            path, f"checksum mismatch (stored {stored[:12]}, data {digest[:12]})", fix
+        )
     return Dataset(
         states=arrays["states"],
         actions=arrays["actions"],

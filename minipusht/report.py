@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toyexp import records
+from toyexp import files, records
 from toyexp.records import read_csv, write_csv
 
 __all__ = [
@@ -163,7 +163,7 @@ def save(fig, path: Path, dpi: int = 110) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    files.save_figure(fig, path, dpi=dpi)
     plt.close(fig)
     print(f"wrote {path}")
 

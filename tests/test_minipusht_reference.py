@@ -16,8 +16,14 @@ import numpy as np
 import pytest
 
 import minipusht  # noqa: F401  (registers minipusht/PushT-v0)
+from toyexp import files
 
-REFERENCE = np.load(Path(__file__).parent / "data" / "pusht_reference.npz")
+REFERENCE = files.read_npz(  # one line naming the file and the fix if it is truncated
+    Path(__file__).parent / "data" / "pusht_reference.npz",
+    ("names", "reset_states", "actions", "states", "coverages", "rewards", "terminated"),
+    fix="restore it with `git checkout -- tests/data/pusht_reference.npz` or re-record it with "
+    "tests/data/make_pusht_reference.py",
+)
 NAMES = [str(n) for n in REFERENCE["names"]]
 
 

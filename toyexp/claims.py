@@ -18,6 +18,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from toyexp import files
+
 REPO = Path(__file__).resolve().parent.parent
 README = REPO / "README.md"
 BEGIN = "<!-- claims table: python -m toyexp.claims --write -->"
@@ -72,7 +74,7 @@ def write_readme(path: Path = README) -> bool:
     if old == new:
         return False
     head, rest = text.split(BEGIN, 1)
-    path.write_text(head + BEGIN + "\n" + new + "\n" + END + rest.split(END, 1)[1])
+    files.write_text(path, head + BEGIN + "\n" + new + "\n" + END + rest.split(END, 1)[1])
     return True
 
 

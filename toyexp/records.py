@@ -16,18 +16,18 @@ import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
+from toyexp import files
+
 REPO = Path(__file__).resolve().parent.parent
 
 
 def write_csv(path: Path, rows: list[dict], float_format: str | None = None) -> None:
     """Dict rows to ``path`` (header: the union of keys, in first-seen order), written whole
-    and then renamed (never half a file); floats as ``format(v, float_format)`` when given
+    and then renamed (``files.atomic``: never half a file, and two writers of one file do not
+    collide); floats as ``format(v, float_format)`` when given
     (e.g. ``".6g"``), else as Python prints them."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(dict.fromkeys(k for row in rows for k in row))
-    partial = path.with_name(path.name + ".tmp")
-    with open(partial, "w", newline="") as f:
+    with files.atomic(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=names)
         writer.writeheader()
         for row in rows:
@@ -35,7 +35,6 @@ def write_csv(path: Path, rows: list[dict], float_format: str | None = None) -> 
                 row = {k: format(v, float_format) if isinstance(v, float) else v
                        for k, v in row.items()}  # fmt: skip
             writer.writerow(row)
-    partial.replace(path)
 
 
 def mean_std(
@@ -113,7 +112,5 @@ def git_commit() -> str:
 def write_run_txt(out_dir: Path, argv: list[str], *lines: str, name: str = "run.txt") -> Path:
     """``out_dir/name``: the command line ``argv``, the git commit, then ``lines`` (seeds,
     wall time, ...), one per line. Returns the path."""
-    path = Path(out_dir) / name
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join([shlex.join(argv), f"git commit {git_commit()}", *lines]) + "\n")
-    return path
+    text = "\n".join([shlex.join(argv), f"git commit {git_commit()}", *lines]) + "\n"
+    return files.write_text(Path(out_dir) / name, text)

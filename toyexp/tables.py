@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from . import records, tasks
+from . import files, records, tasks
 from .runner import task_data
 
 
@@ -129,5 +129,5 @@ def plot_steps(summary: list[dict], metrics, title: str, path: Path):
     axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    files.save_figure(fig, path, dpi=80)
     plt.close(fig)

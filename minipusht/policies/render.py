@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toyexp import files
+
 
 def filmstrip(
     films: dict[str, list[np.ndarray]], path: Path, columns: int = 6, every: int = 2
@@ -35,7 +37,7 @@ def filmstrip(
             if col == 0:
                 ax.set_ylabel(name.replace("_", "\n"), fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    files.save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -54,4 +56,7 @@ def rollout_gif(films: dict[str, list[np.ndarray]], path: Path, size: int = 128)
             [np.asarray(Image.fromarray(f).resize((size, size))) for f in row], axis=1
         )
         images.append(Image.fromarray(strip))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100 * step, loop=0)
+    with files.atomic(path, "wb") as f:
+        images[0].save(
+            f, format="GIF", save_all=True, append_images=images[1:], duration=100 * step, loop=0
+        )

@@ -32,7 +32,7 @@ from minipusht.policies.chunk import (
     TrainConfig,
     make_samples,
 )
-from toyexp import objectives
+from toyexp import files, objectives
 from toyexp.train import DEVICE_VARIABLE, fit, training_device  # noqa: F401 (re-exported)
 from toyexp.train import flop_per_step as count_step_flop
 
@@ -83,11 +83,58 @@ def find_checkpoint(config: TrainConfig, dataset_sha256: str, seed: int) -> Path
     return None
 
 
+def checkpoint_fix(path: str | Path) -> str:
+    """What to do about an unreadable checkpoint: a shipped one is restored from git, a cached
+    one deleted (the next ``train`` of its config retrains it)."""
+    path = Path(path)
+    if path.parent.resolve() == SHIPPED_DIR.resolve():
+        return f"restore the shipped file with `git checkout -- {path}`"
+    return "delete it and rerun the command that trained it (or `python -m minipusht train`)"
+
+
+def read_state(path: str | Path) -> dict:
+    """The dict stored in the checkpoint file ``path``; ``files.UnreadableFile`` (one line: the
+    file, what is wrong, ``checkpoint_fix``) when it is empty, truncated or not a checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint file {str(path)!r}")
+    if path.stat().st_size == 0:
+        raise files.UnreadableFile(path, "empty checkpoint file", checkpoint_fix(path))
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # truncated zip, pickle errors, a foreign format
+        reason = " ".join(str(error).split())[:160] or type(error).__name__
+        raise files.UnreadableFile(
+            path,
+            f"unreadable checkpoint, truncated or not a torch file ({type(error).__name__}: "
+            f"{reason})",
+            checkpoint_fix(path),
+        ) from None
+    if not isinstance(state, dict) or not {"config", "weights"} <= set(state):
+        raise files.UnreadableFile(
+            path, "not a minipusht checkpoint (no config and weights)", checkpoint_fix(path)
+        )
+    return state
+
+
 def load_checkpoint(path: str | Path) -> tuple[ChunkPolicy, dict]:
-    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...)."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...).
+
+    Raises ``files.UnreadableFile`` (a ``ValueError``, one line naming the file and the fix)
+    for a file that is empty, truncated, not a checkpoint or of a layout this code cannot load.
+    """
+    state = read_state(path)
     meta = {k: v for k, v in state.items() if k not in ("weights",)}
-    return ChunkPolicy.from_state(state), meta
+    try:
+        policy = ChunkPolicy.from_state(state)
+    except Exception as error:  # another version's layout: missing keys, other shapes
+        reason = " ".join(str(error).split())[:160] or type(error).__name__
+        raise files.UnreadableFile(
+            path,
+            f"checkpoint of another layout or version ({type(error).__name__}: {reason})",
+            checkpoint_fix(path),
+        ) from None
+    return policy, meta
 
 
 def load_policy(
@@ -151,8 +198,10 @@ def train(
     if existing is not None:
         try:
             policy, meta = load_checkpoint(existing)
-        except Exception as error:  # a truncated or foreign file: say so, then retrain
-            warnings.warn(f"{existing}: unreadable checkpoint ({error}); retraining", stacklevel=2)
+        except files.UnreadableFile as error:  # a truncated or foreign file: say so, retrain
+            if existing.parent.resolve() == SHIPPED_DIR.resolve():
+                raise  # a shipped checkpoint is part of the repository: never silently replaced
+            warnings.warn(f"unreadable checkpoint ({error}); retraining", stacklevel=2)
         else:
             meta["path"] = str(existing)
             return policy, meta
@@ -206,24 +255,21 @@ def train(
     path = CACHE_DIR / checkpoint_name(config, key)
     path.parent.mkdir(parents=True, exist_ok=True)
     every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
-    partial = path.with_suffix(".tmp")  # written whole, then renamed: never half a checkpoint
-    torch.save(
-        policy.state(
-            seed=seed,
-            dataset=str(ds.meta.get("style")),
-            dataset_sha256=ds.sha256,
-            key=key,
-            train_seconds=seconds,
-            **({"teacher_seconds": teacher_seconds} if teacher_kwargs else {}),
-            loss_history=[
-                float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
-            ],
-            n_samples=len(obs),
-            **({"curve": points} if curve is not None else {}),
-        ),
-        partial,
+    state = policy.state(
+        seed=seed,
+        dataset=str(ds.meta.get("style")),
+        dataset_sha256=ds.sha256,
+        key=key,
+        train_seconds=seconds,
+        **({"teacher_seconds": teacher_seconds} if teacher_kwargs else {}),
+        loss_history=[
+            float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
+        ],
+        n_samples=len(obs),
+        **({"curve": points} if curve is not None else {}),
     )
-    partial.replace(path)
+    with files.atomic(path, "wb") as f:  # written whole, then renamed: never half a checkpoint
+        torch.save(state, f)
     policy, meta = load_checkpoint(path)
     meta["path"] = str(path)
     return policy, meta

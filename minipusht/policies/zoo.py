@@ -13,14 +13,19 @@ the building blocks here.
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
 from minipusht.policies.chunk import TrainConfig
-from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, find_checkpoint, train
-from toyexp import sweep
+from minipusht.policies.training import (
+    DEFAULT_DATA,
+    SHIPPED_DIR,
+    find_checkpoint,
+    read_state,
+    train,
+)
+from toyexp import files, sweep
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -90,18 +95,23 @@ def dataset_sha256(name: str) -> str:
 
 
 def is_cached(e: Entry) -> bool:
-    return find_checkpoint(e.config, dataset_sha256(e.dataset), e.seed) is not None
+    """Whether ``e`` has a readable checkpoint (a corrupt cached one counts as missing, so that
+    ``prepare`` retrains it; a corrupt shipped one raises)."""
+    return train_seconds(e) is not None
 
 
 def train_seconds(e: Entry) -> float | None:
     """The training time recorded in ``e``'s checkpoint (None when it is not trained): wall
     time of its ``fit``, with as many jobs beside it as were running then."""
-    import torch
-
     path = find_checkpoint(e.config, dataset_sha256(e.dataset), e.seed)
     if path is None:
         return None
-    return float(torch.load(path, map_location="cpu", weights_only=True)["train_seconds"])
+    try:
+        return float(read_state(path)["train_seconds"])
+    except (ValueError, KeyError):  # unreadable: a cached one is retrained, a shipped one fails
+        if path.parent.resolve() == SHIPPED_DIR.resolve():
+            raise
+        return None
 
 
 def load(e: Entry):
@@ -150,5 +160,5 @@ def ship(entries: list[Entry]) -> list[Path]:
         )
     SHIPPED_DIR.mkdir(parents=True, exist_ok=True)
     for path in new:
-        shutil.copy(path, SHIPPED_DIR / path.name)
+        files.write_bytes(SHIPPED_DIR / path.name, path.read_bytes())
     return [SHIPPED_DIR / p.name for p in paths]

@@ -46,6 +46,7 @@ import math
 
 import torch
 
+from .. import files
 from ._common import (
     REPORT_MATCHES,
     STANDARD_OBJECTIVES,
@@ -226,5 +227,5 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
     bar_chart(axes[3], summary, "subspace_pred")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=80)
+        files.save_figure(fig, path, dpi=80)
     return fig

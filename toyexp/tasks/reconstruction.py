@@ -14,6 +14,7 @@ the evaluation grid (the authors' definitions; the paper's best figure, 0.003197
 
 import torch
 
+from .. import files
 from ._common import (
     REPORT_MATCHES,
     STANDARD_OBJECTIVES,
@@ -93,5 +94,5 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
     bar_chart(axes[2], summary, "l2")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=80)
+        files.save_figure(fig, path, dpi=80)
     return fig

@@ -33,6 +33,7 @@ regression trained with the next seed.
 
 import torch
 
+from .. import files
 from ._common import Config, Data, grid, seeds_label
 
 NAME = "sin_inverse"
@@ -225,5 +226,5 @@ def plot(preds: dict[str, dict], data: Data, summary: list[dict], path=None):
     fig.suptitle("sin(1/x): shaded band |x| < 0.1 is the high-frequency region")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=80)
+        files.save_figure(fig, path, dpi=80)
     return fig
