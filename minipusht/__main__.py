@@ -12,7 +12,7 @@ from pathlib import Path
 
 from minipusht import studies
 from minipusht.expert import STYLES
-from toyexp import records
+from toyexp import cli, files, records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -192,6 +192,11 @@ def _study(args: argparse.Namespace) -> None:
     """Run one study (its ``cli`` hook if it has one, else its ``run``), then record the
     command line, seeds, git commit and wall time in ``<command>_run.txt`` beside its
     results."""
+    with files.hold(out_dir_of(args)):  # one run per results folder
+        _study_locked(args)
+
+
+def _study_locked(args: argparse.Namespace) -> None:
     _threads(args)
     module = studies.get(args.command)
     start = time.perf_counter()
@@ -246,7 +251,7 @@ def _zoo(args: argparse.Namespace) -> None:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
-    p.add_argument("--threads", type=int, default=None, help="torch threads")
+    p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--device",
@@ -274,11 +279,11 @@ def _add_study(sub, name: str) -> None:
         "--out", default=None, help=f"results folder (default: outputs/minipusht/{name})"
     )
     p.add_argument(
-        "--seeds", type=int, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
+        "--seeds", type=cli.SEED, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
         help="training seeds (seed 0's policies ship)",
     )  # fmt: skip
     p.add_argument(
-        "--jobs", type=int, default=getattr(module, "JOBS", 2),
+        "--jobs", type=cli.JOBS, default=getattr(module, "JOBS", 2),
         help="policies trained at once (processes; 2 cores)",
     )  # fmt: skip
     if "episodes" in inspect.signature(module.run).parameters:
@@ -311,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--style", choices=STYLES, default="deterministic", help="expert style")
     p.add_argument("--episodes", type=int, default=200, help="successful demos to keep")
-    p.add_argument("--seed", type=int, default=0, help="seeds resets and the expert")
+    p.add_argument("--seed", type=cli.SEED, default=0, help="seeds resets and the expert")
     p.add_argument("--out", default=None, help="output path (default: minipusht/data/<name>.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
@@ -323,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--styles", nargs="+", choices=STYLES, default=list(STYLES))
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=cli.SEED, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_expert)
 
@@ -345,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         "0.995, clip 10): ~40 hours on 2 CPU cores, for a GPU; flags given beside it win",
     )
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=cli.SEED, default=0)
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
     _add_run_options(p)
     p.set_defaults(func=_train)
@@ -358,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0, help="initial states and sampling noise")
+    p.add_argument("--seed", type=cli.SEED, default=0, help="initial states and sampling noise")
     p.add_argument("--n-action", type=int, default=8, help="actions executed per chunk")
     p.add_argument("--nfe", type=int, default=None, help="function evaluations (objective default)")
     p.add_argument("--noise", default=None, help="sampling noise mode (objective default)")
@@ -381,8 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--study", nargs="+", choices=studies.with_zoo(), default=None, help="default: all"
     )
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--jobs", type=int, default=2, help="policies trained at once (processes)")
+    p.add_argument("--seeds", type=cli.SEED, nargs="+", default=[0])
+    p.add_argument("--jobs", type=cli.JOBS, default=2, help="policies trained at once (processes)")
     p.add_argument("--list", action="store_true", help="only list them, cached or missing")
     p.add_argument(
         "--ship",
@@ -411,11 +416,13 @@ def main(argv: list[str] | None = None) -> None:
             from minipusht import data
 
             data.resolve(args.data)
-        args.func(args)
+        cli.guard(args.func, args)  # Ctrl-C, SIGTERM, a busy --out: one line, exit 130/143/2
     except (FileNotFoundError, ValueError) as err:
         # Bad user input reported below the command line: a missing dataset, a checksum that
-        # does not match, an objective option out of range (the message lists valid choices).
-        parser.error(str(err))
+        # does not match, an objective option out of range (the message lists valid choices),
+        # an unreadable file (the message names it and the fix): one line, exit 2.
+        print(f"python -m minipusht {args.command}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

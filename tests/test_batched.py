@@ -140,7 +140,7 @@ def test_the_roofline_counts_a_training_step_of_forward_and_backward_matmuls():
     [
         (["--full"], "--full goes with --roofline"),
         (["--roofline", "--task", "lie"], "--roofline times the whole run"),
-        (["--steps", "0"], "--steps must be >= 1"),
+        (["--steps", "0"], "argument --steps: expected an integer >= 1, got '0'"),
     ],
 )
 def test_bench_cli_refuses_options_it_would_ignore(argv, message, capsys):

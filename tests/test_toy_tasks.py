@@ -309,8 +309,9 @@ def test_cli_steps_sweep_writes_the_sweep_figure(tmp_path):
         (["--task", "projection:wide"], "unknown config"),
         (["--objectives", "flow@0"], "invalid nfe"),
         (["--cond", "attention"], "invalid choice"),
-        (["--seeds", "-1"], "must be >= 0"),
-        (["--steps", "0"], "must be >= 1"),
+        (["--seeds", "-1"], "argument --seeds: expected an integer >= 0, got '-1'"),
+        (["--steps", "0"], "argument --steps: expected an integer >= 1, got '0'"),
+        (["--jobs", "0"], "argument --jobs: expected an integer >= 1, got '0'"),
         (["--device", "tpu"], "device 'tpu' is not available here; valid: cpu"),
     ],
 )

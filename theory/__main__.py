@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toyexp import cli, files
 from toyexp.records import write_run_txt
 
 PARTS = ("all", "ridge", "lipschitz")
@@ -42,7 +43,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="output directory (default: %(default)s; the committed results: theory/results)",
     )
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)"
+        "--seed", type=cli.SEED, default=0, help="seed of every random draw (default: %(default)s)"
     )
     parser.add_argument(
         "--part", choices=PARTS, default="all", help="which checks to run (default: %(default)s)"
@@ -59,7 +60,7 @@ def write_csv(path: Path, rows: list[object]) -> None:
     dict_rows = [asdict(r) if is_dataclass(r) else dict(r) for r in rows]
     if not dict_rows:
         return
-    with path.open("w", newline="") as fh:
+    with files.atomic(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(dict_rows[0]))
         writer.writeheader()
         writer.writerows(dict_rows)
@@ -68,15 +69,25 @@ def write_csv(path: Path, rows: list[object]) -> None:
 def write_columns(path: Path, columns: dict[str, np.ndarray]) -> None:
     """Write equal-length 1-D arrays as CSV columns."""
     keys = list(columns)
-    with path.open("w", newline="") as fh:
+    with files.atomic(path, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(keys)
         writer.writerows(zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True))
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Parse, then run every check holding ``--out`` (one run per results folder)."""
     wall_start = time.perf_counter()
     args = parse_args(argv)
+    return cli.guard(_locked, args, argv, wall_start)
+
+
+def _locked(args: argparse.Namespace, argv: list[str] | None, wall_start: float) -> int:
+    with files.hold(args.out):
+        return _run(args, argv, wall_start)
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None, wall_start: float) -> int:
     # Heavy imports after argument parsing, so that --help and bad input answer at once.
     import matplotlib
 
@@ -87,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     from theory.check_table import CheckResult, format_table
 
     def save(fig: plt.Figure, path: Path) -> None:
-        fig.savefig(path, dpi=100)
+        files.save_figure(fig, path, dpi=100)
         plt.close(fig)
 
     args.out.mkdir(parents=True, exist_ok=True)

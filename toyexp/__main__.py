@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import records, sweep, tasks, train
+from . import cli, files, records, sweep, tasks, train
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -72,19 +72,6 @@ def _spec(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _count(low: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
-        return value
-
-    return parse
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp",
@@ -111,7 +98,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--seeds",
         nargs="+",
-        type=_count(0),
+        type=cli.SEED,
         default=[0, 1, 2],
         metavar="SEED",
         help="seeds for initialisation and noise (default: 0 1 2)",
@@ -119,7 +106,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--steps",
         nargs="+",
-        type=_count(1),
+        type=cli.count(1),
         default=[None],
         metavar="N",
         help="training steps; several values run a sweep (default: each task's config)",
@@ -154,7 +141,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--jobs",
-        type=_count(1),
+        type=cli.JOBS,
         default=min(2, os.cpu_count() or 1),
         help="parallel training processes, one thread each (default: min(2, cores))",
     )
@@ -363,7 +350,17 @@ def cli_jobs(args: argparse.Namespace) -> list:
 
 
 def main(argv=None) -> None:
+    """Parse, then run holding ``--out`` (one run per results folder), Ctrl-C as one line."""
     args = parse_args(argv)
+    cli.guard(_main, args, argv)
+
+
+def _main(args: argparse.Namespace, argv) -> None:
+    with files.hold(args.out):
+        _run(args, argv)
+
+
+def _run(args: argparse.Namespace, argv) -> None:
     torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
     if args.device is not None:  # read by every training process (toyexp.train.training_device)
         os.environ[train.DEVICE_VARIABLE] = args.device
@@ -390,7 +387,7 @@ def main(argv=None) -> None:
     )
     summary = f"{shlex.join(command)}\n{timing}"
     records.write_run_txt(args.out, command, timing)
-    (args.out / "tables.txt").write_text("\n".join([*printed, "", summary]) + "\n")
+    files.write_text(args.out / "tables.txt", "\n".join([*printed, "", summary]) + "\n")
     print(f"\nwrote {args.out}/\n{summary}")
 
 

@@ -37,7 +37,7 @@ from dataclasses import replace
 
 import torch
 
-from . import nets, objectives, runner, tasks, train
+from . import cli, nets, objectives, runner, tasks, train
 from .runner import make_jobs, run_job, task_configs
 
 
@@ -250,12 +250,12 @@ def main(argv=None) -> None:
     )
     parser.add_argument(
         "--steps",
-        type=int,
+        type=cli.count(1),
         default=None,
         help="override the training steps (with --roofline: the steps timed per network, "
         "default 200)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the timed networks")
+    parser.add_argument("--seed", type=cli.SEED, default=0, help="seed of the timed networks")
     parser.add_argument(
         "--batching", action="store_true", help="time the optimiser and seed-batching options"
     )
@@ -277,8 +277,6 @@ def main(argv=None) -> None:
         parser.error("--full goes with --roofline")
     if args.roofline and (args.task != ["all"] or args.batching or args.rounding):
         parser.error("--roofline times the whole run: it takes no --task, --batching, --rounding")
-    if args.steps is not None and args.steps < 1:
-        parser.error(f"--steps must be >= 1, got {args.steps}")
     torch.set_num_threads(1)
     if args.rounding:
         print("regression on reconstruction:report (64 wide, 50 samples): L2 per seed 0 1 2")

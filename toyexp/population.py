@@ -48,7 +48,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import nets, objectives, train
+from . import cli, files, nets, objectives, train
 
 GRID = (-0.6, -0.3, 0.0, 0.3, 0.6)
 MIXTURE_SLOPE = 0.7
@@ -212,7 +212,7 @@ def plot(rows: list[dict], path: Path) -> None:
     fig.supxlabel("o")
     fig.supylabel("a")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    files.save_figure(fig, path, dpi=80)
     plt.close(fig)
 
 
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         description="Population optima of every objective on a bimodal and a unimodal 1-D toy "
         "(claims T1-T4). Prints a table and writes population.csv and population.png.",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed for data, init and noise")
+    parser.add_argument("--seed", type=cli.SEED, default=0, help="seed for data, init and noise")
     parser.add_argument(
         "--out",
         type=Path,
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{stem}.csv"
     keys = [k for k in rows[0] if k != "samples"]
-    with path.open("w", newline="") as f:
+    with files.atomic(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(keys)
         for row in rows:

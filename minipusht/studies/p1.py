@@ -22,7 +22,6 @@ The paper's number for Push-T is the mean over episodes of the episode's maximum
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
@@ -34,7 +33,8 @@ from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
 from minipusht.report import mean_std, paired_differences, write_csv
 from minipusht.studies import common
-from toyexp import sweep
+from toyexp import files, sweep
+from toyexp.cli import count
 
 CLAIMS = ("P1",)
 SUMMARY = "regression, flow, MIP, straight flow, residual regression x 3 seeds"
@@ -64,7 +64,7 @@ def needs(seed: int) -> list[zoo.Entry]:
 def add_arguments(parser) -> None:
     """The options beyond every study's."""
     parser.add_argument("--data", default=DEFAULT_DATA)
-    parser.add_argument("--steps", type=int, default=None, help="override TrainConfig.steps")
+    parser.add_argument("--steps", type=count(1), default=None, help="override TrainConfig.steps")
     parser.add_argument(
         "--objectives",
         nargs="+",
@@ -148,8 +148,7 @@ def run(
     for row in rows:
         path = Path(row["checkpoint"])
         if ship and path.parent != SHIPPED_DIR:
-            SHIPPED_DIR.mkdir(parents=True, exist_ok=True)
-            shutil.copy(path, SHIPPED_DIR / path.name)
+            files.write_bytes(SHIPPED_DIR / path.name, path.read_bytes())
         row["checkpoint"] = path.name
     # Rollouts for the figures: the seed-0 policy of each objective from the first initial state.
     films = {}
