@@ -180,6 +180,14 @@ class PushTEnv(gym.Env):
             it, clipped to 1); 0.95 is the standard task, higher values a high-precision one.
 
     Action: the PD controller's target position for the agent, (2,) float64 in [0, 512]^2.
+    An action outside that box is clipped to it (each coordinate), an action that is not two
+    finite numbers raises ``ValueError``. gym-pusht (0.1.8) feeds any action straight into the
+    PD controller, so a target of 1e6 px accelerates the agent through the walls and far
+    outside the workspace; we clip instead, as gymnasium's ``ClipAction`` wrapper and the
+    ``Box`` action space suggest, because no Push-T action outside the box is meaningful and a
+    policy's stray output should not teleport the agent. Every action of gym-pusht's recorded
+    reference lies in the box, where clipping changes nothing: the replay stays bit-exact
+    (``tests/test_minipusht_reference.py``).
     ``info`` carries ``coverage``, ``is_success``, ``agent_pos``, ``agent_vel``, ``block_pose``.
     ``reset(options={"reset_to_state": [ax, ay, bx, by, theta]})`` starts from a given state
     with the reference's semantics (see ``_set_state``).
@@ -316,6 +324,8 @@ class PushTEnv(gym.Env):
         target_x, target_y = float(action[0]), float(action[1])
         if not (math.isfinite(target_x) and math.isfinite(target_y)):
             raise ValueError(f"action must be finite, got {action}")
+        high = float(WORKSPACE)  # the action space's box, [0, 512]^2: see the class docstring
+        target_x, target_y = min(max(target_x, 0.0), high), min(max(target_y, 0.0), high)
         self.last_action = (target_x, target_y)
         self.physics_step(target_x, target_y)
         coverage = self.coverage()

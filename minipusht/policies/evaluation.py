@@ -57,6 +57,8 @@ def evaluate(
     frames, every ``record_every`` steps, for the first episodes) and, with ``trajectories``,
     ``states`` and ``actions`` (lists of ``(steps + 1, 5)`` and ``(steps, 2)`` arrays).
     """
+    if not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     n_obs = policy.n_obs
     horizon = policy.horizon
     if not 1 <= n_action <= horizon:
@@ -85,7 +87,7 @@ def evaluate(
     while active.any():
         idx = np.flatnonzero(active)
         chunks = policy.predict(history[idx], nfe=nfe, noise=noise, generator=generator)
-        chunks = np.clip(chunks, 0.0, WORKSPACE)  # the action box; the env itself does not clip
+        chunks = np.clip(chunks, 0.0, WORKSPACE)  # the action box (the env clips too)
         for j, i in enumerate(idx):
             env = envs[i]
             for action in chunks[j, :n_action]:
