@@ -12,12 +12,15 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm.auto import tqdm
+
 from toyexp import cli, files, sweep
 
 
 def mark(task: tuple[str, int, float]) -> int:
     """Task ``i``: log its start, then write ``i.done`` slowly (``seconds`` inside the write)."""
     folder, i, seconds = task
+    tqdm.get_lock()  # a semaphore of the worker's own, as a progress bar makes one
     with open(os.path.join(folder, "started.log"), "a") as log:
         log.write(f"{i}\n")
     with files.atomic(Path(folder) / f"{i}.done") as f:

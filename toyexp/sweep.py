@@ -26,6 +26,7 @@ where they stopped. ``toyexp.cli.guard`` turns ``Interrupted`` into one line and
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.util
 import os
 import signal
 import threading
@@ -118,8 +119,11 @@ def stop_all() -> None:
 
 
 def _worker_stop(signum: int, frame: Any) -> None:
-    """A worker told to stop: delete its partial file, exit at once (no traceback)."""
+    """A worker told to stop: delete its partial file, release the semaphores it made (tqdm's
+    lock, say: else the resource tracker warns about them at exit), exit at once (no
+    traceback, no next task)."""
     files.remove_partial()
+    multiprocessing.util._run_finalizers(0)  # what a normal exit runs; os._exit would not
     os._exit(128 + signum)
 
 
