@@ -11,8 +11,10 @@ import time
 from pathlib import Path
 
 from minipusht import studies
+from minipusht.config_options import add_config_options as _add_config_options
+from minipusht.config_options import train_config as _train_config
 from minipusht.expert import STYLES
-from toyexp import records
+from toyexp import cli, files, records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -57,92 +59,6 @@ def _threads(args: argparse.Namespace) -> None:
         from minipusht.policies.training import DEVICE_VARIABLE, training_device
 
         os.environ[DEVICE_VARIABLE] = str(training_device(args.device))
-
-
-def _train_config(args: argparse.Namespace):
-    from minipusht.policies.chunk import TrainConfig
-    from toyexp import objectives
-
-    objective = args.objective or TrainConfig.objective
-    variants = getattr(objectives.get(objective), "VARIANTS", None)
-    if args.variant is not None and args.variant not in (variants or ()):
-        with_variants = [
-            f"{name} ({', '.join(objectives.get(name).VARIANTS)})"
-            for name in objectives.OBJECTIVES
-            if hasattr(objectives.get(name), "VARIANTS")
-        ]
-        listing = "; ".join(with_variants)
-        raise ValueError(f"{objective} has no variant {args.variant!r}; variants: {listing}")
-    from minipusht.policies.chunk import PRESETS
-
-    preset = PRESETS[args.preset] if getattr(args, "preset", None) else {}
-    given = {f: getattr(args, f) for f in TrainConfig.__dataclass_fields__}
-    return TrainConfig(**(preset | {f: v for f, v in given.items() if v is not None}))
-
-
-def _add_config_options(p: argparse.ArgumentParser) -> None:
-    """One ``--field`` per ``TrainConfig`` field (default: the field's default), so that every
-    config ``load_policy`` can name can be trained from the command line."""
-    from dataclasses import fields
-
-    from minipusht.policies.chunk import ACTION_FRAMES, ARCHS, OBS_FEATURES, TrainConfig
-    from toyexp import objectives
-    from toyexp.objectives.flow import TIME_SAMPLINGS
-    from toyexp.train import LOSS_REDUCTIONS, LR_SCHEDULES, PRECISIONS
-
-    choices = {
-        "loss": ["l2", "l1"],
-        "obs": list(OBS_FEATURES),
-        "cond": ["film", "concat"],
-        "action_frame": list(ACTION_FRAMES),
-        "labels": ["actions", "intended"],
-        "lr_schedule": list(LR_SCHEDULES),
-        "arch": list(ARCHS),
-        "time_sampling": list(TIME_SAMPLINGS),
-        "precision": list(PRECISIONS),
-        "loss_reduction": list(LOSS_REDUCTIONS),
-    }
-    helps = {
-        "variant": "objective variant (tsd, residual_regression: main|appendix; mip_nosup: "
-        "printed|end_to_end)",
-        "ema": "weight EMA decay (e.g. 0.999)",
-        "obs": "observation features",
-        "n_obs": "observations in the history",
-        "horizon": "actions per predicted chunk",
-        "hidden": "MLP width or U-Net base channels",
-        "depth": "MLP residual blocks or U-Net levels",
-        "cond": "MLP conditioning",
-        "steps": "gradient steps",
-        "labels": "training targets (intended: the noisy expert's noise-free actions)",
-        "time_sampling": "flow's law of t in training",
-        "ema_warmup": "ramp the EMA decay up as (1 + n) / (10 + n)",
-        "warmup": "fraction of the steps spent warming the learning rate up",
-        "lr_final": "decayed learning rate at the end, as a fraction of --lr",
-        "loss_reduction": "sum: the error summed over the chunk (the paper's equations); "
-        "horizon_mean: averaged over its horizon (the authors' code)",
-        "loss_scale": "factor on the loss before the backward pass and any clipping",
-        "precision": "training arithmetic (bf16: bfloat16 autocast, ~2.5x faster on AVX-512 BF16)",
-    }
-    for f in fields(TrainConfig):
-        default = f.default
-        if isinstance(default, bool):
-            kind = lambda v: v.lower() in ("1", "true", "yes")  # noqa: E731
-        elif isinstance(default, int):
-            kind = int
-        elif isinstance(default, float) or f.name in ("ema", "grad_clip"):
-            kind = float
-        elif f.name == "objective":
-            kind = objectives.argument  # the paper's, or one file added to toyexp/objectives/
-        else:
-            kind = str
-        p.add_argument(
-            f"--{f.name.replace('_', '-')}",
-            dest=f.name,
-            type=kind,
-            choices=choices.get(f.name),
-            default=None,
-            help=f"{helps.get(f.name, f.name.replace('_', ' '))} (default: {default})",
-        )
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -196,6 +112,11 @@ def _study(args: argparse.Namespace) -> None:
     """Run one study (its ``cli`` hook if it has one, else its ``run``), then record the
     command line, seeds, git commit and wall time in ``<command>_run.txt`` beside its
     results."""
+    with files.hold(out_dir_of(args)):  # one run per results folder
+        _study_locked(args)
+
+
+def _study_locked(args: argparse.Namespace) -> None:
     _threads(args)
     module = studies.get(args.command)
     start = time.perf_counter()
@@ -250,7 +171,7 @@ def _zoo(args: argparse.Namespace) -> None:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
-    p.add_argument("--threads", type=int, default=None, help="torch threads")
+    p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--device",
@@ -278,11 +199,11 @@ def _add_study(sub, name: str) -> None:
         "--out", default=None, help=f"results folder (default: outputs/minipusht/{name})"
     )
     p.add_argument(
-        "--seeds", type=int, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
+        "--seeds", type=cli.SEED, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
         help="training seeds (seed 0's policies ship)",
     )  # fmt: skip
     p.add_argument(
-        "--jobs", type=int, default=getattr(module, "JOBS", 2),
+        "--jobs", type=cli.JOBS, default=getattr(module, "JOBS", 2),
         help="policies trained at once (processes; 2 cores)",
     )  # fmt: skip
     if "episodes" in inspect.signature(module.run).parameters:
@@ -315,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--style", choices=STYLES, default="deterministic", help="expert style")
     p.add_argument("--episodes", type=int, default=200, help="successful demos to keep")
-    p.add_argument("--seed", type=int, default=0, help="seeds resets and the expert")
+    p.add_argument("--seed", type=cli.SEED, default=0, help="seeds resets and the expert")
     p.add_argument("--out", default=None, help="output path (default: minipusht/data/<name>.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
@@ -327,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--styles", nargs="+", choices=STYLES, default=list(STYLES))
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=cli.SEED, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_expert)
 
@@ -349,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
         "0.995, clip 10): ~40 hours on 2 CPU cores, for a GPU; flags given beside it win",
     )
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=cli.SEED, default=0)
     p.add_argument("--retrain", action="store_true", help="ignore an existing checkpoint")
     _add_run_options(p)
     p.set_defaults(func=_train)
@@ -362,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0, help="initial states and sampling noise")
+    p.add_argument("--seed", type=cli.SEED, default=0, help="initial states and sampling noise")
     p.add_argument("--n-action", type=int, default=8, help="actions executed per chunk")
     p.add_argument("--nfe", type=int, default=None, help="function evaluations (objective default)")
     p.add_argument("--noise", default=None, help="sampling noise mode (objective default)")
@@ -385,8 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--study", nargs="+", choices=studies.with_zoo(), default=None, help="default: all"
     )
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--jobs", type=int, default=2, help="policies trained at once (processes)")
+    p.add_argument("--seeds", type=cli.SEED, nargs="+", default=[0])
+    p.add_argument("--jobs", type=cli.JOBS, default=2, help="policies trained at once (processes)")
     p.add_argument("--list", action="store_true", help="only list them, cached or missing")
     p.add_argument(
         "--ship",
@@ -415,11 +336,13 @@ def main(argv: list[str] | None = None) -> None:
             from minipusht import data
 
             data.resolve(args.data)
-        args.func(args)
+        cli.guard(args.func, args)  # Ctrl-C, SIGTERM, a busy --out: one line, exit 130/143/2
     except (FileNotFoundError, ValueError) as err:
         # Bad user input reported below the command line: a missing dataset, a checksum that
-        # does not match, an objective option out of range (the message lists valid choices).
-        parser.error(str(err))
+        # does not match, an objective option out of range (the message lists valid choices),
+        # an unreadable file (the message names it and the fix): one line, exit 2.
+        print(f"python -m minipusht {args.command}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":
