@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -38,7 +39,8 @@ from toyexp.train import flop_per_step as count_step_flop
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
-CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
+CACHE_VARIABLE = "MINIPUSHT_CACHE_DIR"  # where this process caches checkpoints, when set
+CACHE_DIR = Path(os.environ.get(CACHE_VARIABLE) or ROOT.parent / ".cache" / "minipusht")
 DEFAULT_DATA = "deterministic_s0_n1000"
 
 
@@ -75,9 +77,12 @@ def checkpoint_name(config: TrainConfig, key: str) -> str:
     return f"{config.objective}{variant}-{config.loss}-{key}.pt"
 
 
-def find_checkpoint(config: TrainConfig, dataset_sha256: str, seed: int) -> Path | None:
+def find_checkpoint(
+    config: TrainConfig, dataset_sha256: str, seed: int, cache_dir: Path | None = None
+) -> Path | None:
+    """The shipped checkpoint of the run, else the one in ``cache_dir`` (default ``CACHE_DIR``)."""
     name = checkpoint_name(config, cache_key(config, dataset_sha256, seed))
-    for folder in (SHIPPED_DIR, CACHE_DIR):
+    for folder in (SHIPPED_DIR, CACHE_DIR if cache_dir is None else Path(cache_dir)):
         if (folder / name).exists():
             return folder / name
     return None
@@ -125,6 +130,7 @@ def train(
     curve: Callable[[ChunkPolicy, dict], dict] | None = None,
     curve_points: int = 0,
     device: str | None = None,
+    cache_dir: Path | None = None,
 ) -> tuple[ChunkPolicy, dict]:
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
 
@@ -143,11 +149,14 @@ def train(
     ``device`` (default ``toyexp.train.training_device()``: cpu unless ``$TRAINING_DEVICE`` says
     otherwise) is where the network trains; the checkpoint and the returned policy are on the
     CPU, as are evaluation and inference.
+    ``cache_dir`` (default ``CACHE_DIR``) is the cache folder read and written, the teacher's
+    included: a sweep's worker trains into a fresh one and hands the files back to the caller
+    (``minipusht.policies.zoo.prepare``).
     Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
     (and ``curve`` when measured).
     """
     ds = data.load(dataset)
-    existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
+    existing = None if retrain else find_checkpoint(config, ds.sha256, seed, cache_dir)
     if existing is not None:
         try:
             policy, meta = load_checkpoint(existing)
@@ -161,7 +170,7 @@ def train(
     if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
         teacher_config = replace(config, objective=teacher_name, variant=None)
         teacher, teacher_meta = train(
-            teacher_config, dataset, seed, progress=progress, device=device
+            teacher_config, dataset, seed, progress=progress, device=device, cache_dir=cache_dir
         )
         teacher_kwargs = {"teacher": teacher.net.requires_grad_(False).to(training_device(device))}
         teacher_seconds = float(teacher_meta["train_seconds"])
@@ -203,7 +212,7 @@ def train(
     seconds = time.perf_counter() - start - paused + teacher_seconds
     policy = ChunkPolicy(config, net.cpu(), obs_norm, act_norm)
     key = cache_key(config, ds.sha256, seed)
-    path = CACHE_DIR / checkpoint_name(config, key)
+    path = (CACHE_DIR if cache_dir is None else Path(cache_dir)) / checkpoint_name(config, key)
     path.parent.mkdir(parents=True, exist_ok=True)
     every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
     partial = path.with_suffix(".tmp")  # written whole, then renamed: never half a checkpoint
