@@ -14,6 +14,8 @@ code::
     zoo.prepare(entries)            # now trained on the cluster's workers
 
 ``fn`` and the tasks must be picklable (module-level functions, dataclasses, tuples).
+``toyexp.cluster`` connects to a dask scheduler (``--scheduler``) and runs the sweeps whose
+results are files (the zoo's checkpoints) so that those files come back to the caller.
 """
 
 from __future__ import annotations
@@ -33,6 +35,12 @@ def use(executor: Executor | None) -> None:
     """Run every later sweep on ``executor`` (None: back to the local default)."""
     global _EXECUTOR
     _EXECUTOR = executor
+
+
+def current() -> Executor | None:
+    """The executor set by ``use`` (None: sweeps run here or in a local pool); on any other,
+    tasks may run on machines that do not share this one's disk (``toyexp.cluster``)."""
+    return _EXECUTOR
 
 
 @dataclass(frozen=True)
