@@ -14,13 +14,15 @@ the building blocks here.
 from __future__ import annotations
 
 import shutil
+import tempfile
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
+from minipusht.policies import training
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, find_checkpoint, train
-from toyexp import sweep
+from toyexp import cluster, objectives
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -109,22 +111,57 @@ def load(e: Entry):
     return train(e.config, e.dataset, e.seed, progress=False)[0]
 
 
-def _train_one(task: tuple[Entry, bool]) -> tuple[str, float]:
-    e, progress = task
-    _, meta = train(e.config, e.dataset, e.seed, progress=progress)
-    return e.label, float(meta["train_seconds"])
+def _given(e: Entry) -> dict[str, bytes]:
+    """The cached (not shipped) checkpoints that training ``e`` reads, as bytes: its teacher's
+    (CTM, LMD distil a flow), so that a worker never retrains what the caller has."""
+    name = getattr(objectives.get(e.config.objective), "TEACHER", None)
+    if name is None:
+        return {}
+    teacher = replace(e.config, objective=name, variant=None)
+    path = find_checkpoint(teacher, dataset_sha256(e.dataset), e.seed)
+    return {} if path is None or path.parent == SHIPPED_DIR else {path.name: path.read_bytes()}
+
+
+def _train_one(task: tuple[Entry, bool, dict[str, bytes]]) -> tuple[str, float, dict[str, bytes]]:
+    """Train one entry into a fresh folder of this process, wherever it runs, and return (label,
+    training time, every checkpoint it wrote as bytes: its own, and a teacher's it trained)."""
+    e, progress, given = task
+    with tempfile.TemporaryDirectory(prefix="zoo-") as folder:
+        cluster.store(given, folder)
+        _, meta = train(e.config, e.dataset, e.seed, progress=progress, cache_dir=Path(folder))
+        made = {p.name: p.read_bytes() for p in sorted(Path(folder).glob("*.pt"))}
+    return e.label, float(meta["train_seconds"]), {k: v for k, v in made.items() if k not in given}
 
 
 def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
     """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each;
-    on the executor of ``toyexp.sweep.use`` when one is set)."""
+    on the executor of ``toyexp.sweep.use`` when one is set, a dask cluster's say).
+
+    Each task returns its checkpoints' bytes and this process writes them into its own
+    ``training.CACHE_DIR`` (atomically), so it works the same when the workers are other
+    machines. A task that fails is reported (which one, why) after the others are stored, then
+    ``RuntimeError``; a rerun trains only what is still missing."""
     missing = list(dict.fromkeys(e for e in entries if not is_cached(e)))
     if not missing:
         return
     print(f"training {len(missing)} policies ({jobs} at a time)", flush=True)
-    tasks = [(e, progress and jobs == 1) for e in missing]
-    for label, seconds in sweep.run(_train_one, tasks, jobs, ordered=False):
+    tasks = [(e, progress and jobs == 1, _given(e)) for e in missing]
+    failures = []
+    for _, out in cluster.each(
+        _train_one, tasks, jobs, label=lambda t: t[0].label, desc="zoo", progress=progress
+    ):
+        if isinstance(out, cluster.Failure):
+            print(f"  {out}", flush=True)
+            failures.append(out)
+            continue
+        label, seconds, checkpoints = out
+        cluster.store(checkpoints, training.CACHE_DIR)
         print(f"  trained {label} in {seconds:.0f} s", flush=True)
+    if failures:
+        raise RuntimeError(
+            f"{len(failures)} of {len(tasks)} policies failed (the others are cached), first: "
+            f"{failures[0]}"
+        )
 
 
 def ship(entries: list[Entry]) -> list[Path]:

@@ -9,12 +9,13 @@ episodes (``report.mean_std``). Chunked policies execute half their chunk before
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 from minipusht import report
-from minipusht.policies import Policy, zoo
+from minipusht.policies import Policy, training, zoo
 from minipusht.policies.evaluation import evaluate
-from toyexp import sweep
+from toyexp import cluster
 
 
 def out_dir(name: str, out: str | Path | None = None) -> Path:
@@ -35,9 +36,10 @@ def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
 
 
 def _evaluate_entry(task) -> list[dict]:
-    """The rows of one entry (worker of ``evaluate_entries``)."""
-    e, episodes, key, evals = task
-    policy = zoo.load(e)
+    """The rows of one entry (worker of ``evaluate_entries``), from the checkpoint's bytes
+    that came with the task: a worker on another machine has no cache of the caller's."""
+    e, blob, episodes, key, evals = task
+    policy = training.load_checkpoint(io.BytesIO(blob))[0]
     rows = []
     for extra, kwargs in evals(e) if evals else [({}, {})]:
         rows.append(key(e) | extra | {"seed": e.seed} | closed_loop(policy, episodes, **kwargs))
@@ -52,8 +54,21 @@ def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list
     that many entries at once in worker processes (one torch thread each; ``key`` and ``evals``
     must then be module-level functions); the rows keep the order of ``entries``."""
     zoo.prepare(entries, jobs, progress)
-    tasks = [(e, episodes, key, evals) for e in entries]
-    return [row for rows in sweep.run(_evaluate_entry, tasks, jobs) for row in rows]
+    tasks = [(e, _checkpoint_bytes(e), episodes, key, evals) for e in entries]
+    done = dict(cluster.each(_evaluate_entry, tasks, jobs, label=lambda t: t[0].label,
+                             desc="evaluate", progress=progress))  # fmt: skip
+    failures = [str(out) for out in done.values() if isinstance(out, cluster.Failure)]
+    if failures:
+        raise RuntimeError(f"{len(failures)} of {len(tasks)} evaluations failed: {failures[0]}")
+    return [row for i in range(len(tasks)) for row in done[i]]
+
+
+def _checkpoint_bytes(e: zoo.Entry) -> bytes:
+    """The bytes of ``e``'s (shipped or cached) checkpoint, trained by ``zoo.prepare``."""
+    path = training.find_checkpoint(e.config, zoo.dataset_sha256(e.dataset), e.seed)
+    if path is None:
+        raise FileNotFoundError(f"{e.label} is not trained; run python -m minipusht zoo first")
+    return path.read_bytes()
 
 
 def write_tables(name: str, rows: list[dict], out_dir: Path, by: tuple[str, ...]) -> list[dict]:
