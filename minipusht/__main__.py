@@ -12,7 +12,7 @@ from pathlib import Path
 
 from minipusht import studies
 from minipusht.expert import STYLES
-from toyexp import records
+from toyexp import cluster, records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -258,6 +258,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         help="where policies train: cpu (default) or cuda where available; evaluation stays on "
         "the CPU",
     )
+    cluster.add_scheduler_option(p)
 
 
 def _add_study(sub, name: str) -> None:
@@ -410,6 +411,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--episodes must be positive")
     if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():
         parser.error(f"no checkpoint file {args.checkpoint!r}")
+    cluster.use_scheduler(getattr(args, "scheduler", None), parser.prog)
     try:
         if getattr(args, "data", None) is not None:
             from minipusht import data

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import records, sweep, tasks, train
+from . import cluster, records, sweep, tasks, train
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -176,6 +176,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "compare networks, always trains them alone)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    cluster.add_scheduler_option(parser)
     parser.add_argument(
         "--device",
         default=None,
@@ -364,6 +365,7 @@ def cli_jobs(args: argparse.Namespace) -> list:
 
 def main(argv=None) -> None:
     args = parse_args(argv)
+    cluster.use_scheduler(args.scheduler, "python -m toyexp")
     torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
     if args.device is not None:  # read by every training process (toyexp.train.training_device)
         os.environ[train.DEVICE_VARIABLE] = args.device
