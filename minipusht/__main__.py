@@ -411,6 +411,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--episodes must be positive")
     if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():
         parser.error(f"no checkpoint file {args.checkpoint!r}")
+    if getattr(args, "scheduler", None) and args.command in ("p1", "recipe"):
+        parser.error(f"{args.command} trains inside its tasks: run it without --scheduler")
     cluster.use_scheduler(getattr(args, "scheduler", None), parser.prog)
     try:
         if getattr(args, "data", None) is not None:
