@@ -139,6 +139,14 @@ def test_zoo_checkpoints_come_back_to_the_callers_cache(on_cluster, tiny, capsys
     zoo.prepare(entries, progress=True)
     assert "training" not in capsys.readouterr().out  # nothing asked of the workers
     assert {p.name: p.stat().st_mtime_ns for p in cache.iterdir()} == before
+    # Evaluation tasks get the caller's checkpoints: no worker loads (or trains) its own.
+    from minipusht.studies import common
+
+    rows = common.evaluate_entries(entries, 2, 1, False, common.method_key)
+    for home in homes:
+        assert list((home / "cache").iterdir()) == []
+    sweep.use(None)
+    assert rows == common.evaluate_entries(entries, 1, 1, False, common.method_key)
 
 
 def test_a_toy_sweep_on_the_cluster_equals_the_serial_one(on_cluster):
