@@ -197,9 +197,11 @@ def test_the_toy_command_with_scheduler_reproduces_its_committed_csvs(dask_clien
     argv = ["--task", "sin_inverse", "--objectives", "regression", "--seeds", "0", "1"]
     argv += ["--steps", "5", "--sequential", "--quiet", "--out", str(tmp_path)]
     try:
-        main([*argv, "--scheduler", client.scheduler.address])
+        with distributed.get_task_stream(client) as stream:
+            main([*argv, "--scheduler", client.scheduler.address])
     finally:
         sweep.use(None)
+    assert len(stream.data) == 2  # both networks trained on the workers
     for name in ("runs", "summary", "pairs"):
         csv_name = f"sin_inverse-paper_{name}.csv"
         assert _read(tmp_path / csv_name) == _read(FIXTURE / csv_name), csv_name
