@@ -14,7 +14,7 @@ from minipusht import studies
 from minipusht.config_options import add_config_options as _add_config_options
 from minipusht.config_options import train_config as _train_config
 from minipusht.expert import STYLES
-from toyexp import cli, files, records
+from toyexp import cli, cluster, files, records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -169,6 +169,11 @@ def _zoo(args: argparse.Namespace) -> None:
         print(f"shipped in {zoo.SHIPPED_DIR} (float16)")
 
 
+# Studies that train inside their own tasks (their checkpoints and curves would stay on the
+# workers): no --scheduler for them. The others train through the zoo and evaluate from bytes.
+TRAIN_IN_TASKS = ("p1", "recipe")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
     p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
@@ -209,6 +214,8 @@ def _add_study(sub, name: str) -> None:
     if "episodes" in inspect.signature(module.run).parameters:
         p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
     _add_run_options(p)
+    if name not in TRAIN_IN_TASKS:
+        cluster.add_scheduler_option(p)
     if hasattr(module, "add_arguments"):
         module.add_arguments(p)
     p.set_defaults(func=_study)
@@ -315,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="copy their checkpoints into minipusht/checkpoints/ (at most 40 MB in all)",
     )
     _add_run_options(p)
+    cluster.add_scheduler_option(p)
     p.set_defaults(func=_zoo)
 
     for name in studies.NAMES:
@@ -331,6 +339,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--episodes must be positive")
     if getattr(args, "checkpoint", None) and not Path(args.checkpoint).is_file():
         parser.error(f"no checkpoint file {args.checkpoint!r}")
+    cluster.use_scheduler(getattr(args, "scheduler", None), parser.prog)
     try:
         if getattr(args, "data", None) is not None:
             from minipusht import data
@@ -343,6 +352,9 @@ def main(argv: list[str] | None = None) -> None:
         # an unreadable file (the message names it and the fix): one line, exit 2.
         print(f"python -m minipusht {args.command}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    except cluster.TasksFailed as err:  # the others' results are kept: a rerun does the rest
+        print(f"python -m minipusht {args.command}: error: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
 
 
 if __name__ == "__main__":

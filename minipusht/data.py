@@ -186,9 +186,9 @@ def regenerate_hint(path: str | Path) -> str:
     """How to remake the dataset file ``path``: the ``collect`` command its name implies."""
     match = NAME.fullmatch(Path(path).stem)
     if match is None:
-        return "delete it and write it again with `python -m minipusht collect --out PATH ...`"
+        return "write it again with `python -m minipusht collect --out PATH ...`"
     return (
-        f"delete it and regenerate it with `python -m minipusht collect --style {match['style']} "
+        f"regenerate it with `python -m minipusht collect --style {match['style']} "
         f"--seed {match['seed']} --episodes {match['episodes']} --out {path}`"
     )
 

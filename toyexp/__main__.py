@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import cli, files, records, sweep, tasks, train
+from . import cli, cluster, files, records, sweep, tasks, train
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -163,6 +163,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "compare networks, always trains them alone)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    cluster.add_scheduler_option(parser)
     parser.add_argument(
         "--device",
         default=None,
@@ -196,16 +197,24 @@ def execute(
     training times that compare; ``sequential``: every network alone with Adam's ``foreach``
     update (else seeds together where ``runner.network_groups`` says, and the fused update)."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
-    results = []
     setup = functools.partial(warm_up, jobs) if timed else None
     alone = timed or sequential
     groups = network_groups(jobs, batch_seeds=not alone)
-    run = functools.partial(run_group_portable, fused=not sequential)
-    for group in sweep.run(run, groups, workers, ordered=False, setup=setup):
-        results.extend(group)
+    run = functools.partial(_indexed, functools.partial(run_group_portable, fused=not sequential))
+    done = {}
+    for index, group in sweep.run(run, enumerate(groups), workers, ordered=False, setup=setup):
+        done[index] = group
         bar.update(len(group))
     bar.close()
-    return results
+    # in the jobs' order, whichever finished first: the same rows in the same order on any
+    # number of workers, here or on a cluster
+    return [row for index in sorted(done) for row in done[index]]
+
+
+def _indexed(run, item):
+    """``(index, run(group))`` for the item ``(index, group)`` (a worker of ``execute``)."""
+    index, group = item
+    return index, run(group)
 
 
 def _order(summary, labels, conds, losses):
@@ -356,6 +365,7 @@ def main(argv=None) -> None:
 
 
 def _main(args: argparse.Namespace, argv) -> None:
+    cluster.use_scheduler(args.scheduler, "python -m toyexp")
     with files.hold(args.out):
         _run(args, argv)
 

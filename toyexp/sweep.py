@@ -21,6 +21,9 @@ worker ignores SIGINT (the terminal sends Ctrl-C to every process of the group: 
 answers) and, told to stop, deletes the temporary file it was writing (``files.atomic``) and
 exits. Results already done stay done: the commands that cache their work (the zoo, P1) resume
 where they stopped. ``toyexp.cli.guard`` turns ``Interrupted`` into one line and exit 130/143.
+
+``toyexp.cluster`` connects to a dask scheduler (``--scheduler``) and runs the sweeps whose
+results are files (the zoo's checkpoints) so that those files come back to the caller.
 """
 
 from __future__ import annotations
@@ -139,6 +142,12 @@ def use(executor: Executor | None) -> None:
     """Run every later sweep on ``executor`` (None: back to the local default)."""
     global _EXECUTOR
     _EXECUTOR = executor
+
+
+def current() -> Executor | None:
+    """The executor set by ``use`` (None: sweeps run here or in a local pool); on any other,
+    tasks may run on machines that do not share this one's disk (``toyexp.cluster``)."""
+    return _EXECUTOR
 
 
 @dataclass(frozen=True)

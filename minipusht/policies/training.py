@@ -13,7 +13,9 @@ see ``ChunkPolicy.state``); ``evaluation.evaluate`` runs it in closed loop.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -38,7 +40,8 @@ from toyexp.train import flop_per_step as count_step_flop
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
-CACHE_DIR = ROOT.parent / ".cache" / "minipusht"
+CACHE_VARIABLE = "MINIPUSHT_CACHE_DIR"  # where this process caches checkpoints, when set
+CACHE_DIR = Path(os.environ.get(CACHE_VARIABLE) or ROOT.parent / ".cache" / "minipusht")
 DEFAULT_DATA = "deterministic_s0_n1000"
 
 
@@ -75,9 +78,12 @@ def checkpoint_name(config: TrainConfig, key: str) -> str:
     return f"{config.objective}{variant}-{config.loss}-{key}.pt"
 
 
-def find_checkpoint(config: TrainConfig, dataset_sha256: str, seed: int) -> Path | None:
+def find_checkpoint(
+    config: TrainConfig, dataset_sha256: str, seed: int, cache_dir: Path | None = None
+) -> Path | None:
+    """The shipped checkpoint of the run, else the one in ``cache_dir`` (default ``CACHE_DIR``)."""
     name = checkpoint_name(config, cache_key(config, dataset_sha256, seed))
-    for folder in (SHIPPED_DIR, CACHE_DIR):
+    for folder in (SHIPPED_DIR, CACHE_DIR if cache_dir is None else Path(cache_dir)):
         if (folder / name).exists():
             return folder / name
     return None
@@ -92,16 +98,18 @@ def checkpoint_fix(path: str | Path) -> str:
     return "delete it and rerun the command that trained it (or `python -m minipusht train`)"
 
 
-def read_state(path: str | Path) -> dict:
-    """The dict stored in the checkpoint file ``path``; ``files.UnreadableFile`` (one line: the
-    file, what is wrong, ``checkpoint_fix``) when it is empty, truncated or not a checkpoint."""
+def read_state(path: str | Path, blob: bytes | None = None) -> dict:
+    """The dict stored in the checkpoint file ``path`` (or in ``blob``, that file's bytes sent
+    from another machine); ``files.UnreadableFile`` (one line: the file, what is wrong,
+    ``checkpoint_fix``) when it is empty, truncated or not a checkpoint."""
     path = Path(path)
-    if not path.is_file():
+    if blob is None and not path.is_file():
         raise FileNotFoundError(f"no checkpoint file {str(path)!r}")
-    if path.stat().st_size == 0:
+    if (path.stat().st_size if blob is None else len(blob)) == 0:
         raise files.UnreadableFile(path, "empty checkpoint file", checkpoint_fix(path))
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        source = path if blob is None else io.BytesIO(blob)
+        state = torch.load(source, map_location="cpu", weights_only=True)
     except Exception as error:  # truncated zip, pickle errors, a foreign format
         reason = " ".join(str(error).split())[:160] or type(error).__name__
         raise files.UnreadableFile(
@@ -117,13 +125,14 @@ def read_state(path: str | Path) -> dict:
     return state
 
 
-def load_checkpoint(path: str | Path) -> tuple[ChunkPolicy, dict]:
-    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...).
+def load_checkpoint(path: str | Path, blob: bytes | None = None) -> tuple[ChunkPolicy, dict]:
+    """(policy, the checkpoint's metadata: seed, dataset, train_seconds, loss history...), from
+    the file ``path`` or from ``blob``, its bytes (``read_state``).
 
     Raises ``files.UnreadableFile`` (a ``ValueError``, one line naming the file and the fix)
     for a file that is empty, truncated, not a checkpoint or of a layout this code cannot load.
     """
-    state = read_state(path)
+    state = read_state(path, blob)
     meta = {k: v for k, v in state.items() if k not in ("weights",)}
     try:
         policy = ChunkPolicy.from_state(state)
@@ -172,6 +181,7 @@ def train(
     curve: Callable[[ChunkPolicy, dict], dict] | None = None,
     curve_points: int = 0,
     device: str | None = None,
+    cache_dir: Path | None = None,
 ) -> tuple[ChunkPolicy, dict]:
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
 
@@ -190,11 +200,14 @@ def train(
     ``device`` (default ``toyexp.train.training_device()``: cpu unless ``$TRAINING_DEVICE`` says
     otherwise) is where the network trains; the checkpoint and the returned policy are on the
     CPU, as are evaluation and inference.
+    ``cache_dir`` (default ``CACHE_DIR``) is the cache folder read and written, the teacher's
+    included: a sweep's worker trains into a fresh one and hands the files back to the caller
+    (``minipusht.policies.zoo.prepare``).
     Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
     (and ``curve`` when measured).
     """
     ds = data.load(dataset)
-    existing = None if retrain else find_checkpoint(config, ds.sha256, seed)
+    existing = None if retrain else find_checkpoint(config, ds.sha256, seed, cache_dir)
     if existing is not None:
         try:
             policy, meta = load_checkpoint(existing)
@@ -210,7 +223,7 @@ def train(
     if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
         teacher_config = replace(config, objective=teacher_name, variant=None)
         teacher, teacher_meta = train(
-            teacher_config, dataset, seed, progress=progress, device=device
+            teacher_config, dataset, seed, progress=progress, device=device, cache_dir=cache_dir
         )
         teacher_kwargs = {"teacher": teacher.net.requires_grad_(False).to(training_device(device))}
         teacher_seconds = float(teacher_meta["train_seconds"])
@@ -252,7 +265,7 @@ def train(
     seconds = time.perf_counter() - start - paused + teacher_seconds
     policy = ChunkPolicy(config, net.cpu(), obs_norm, act_norm)
     key = cache_key(config, ds.sha256, seed)
-    path = CACHE_DIR / checkpoint_name(config, key)
+    path = (CACHE_DIR if cache_dir is None else Path(cache_dir)) / checkpoint_name(config, key)
     path.parent.mkdir(parents=True, exist_ok=True)
     every = max(config.steps // 200, 1)  # keep 200 points of the loss curve
     state = policy.state(
