@@ -512,7 +512,9 @@ def test_zoo_list_reports_each_recorded_training_time_and_their_total(
     from minipusht.__main__ import main
 
     trained = tmp_path / "trained.pt"
-    torch.save({"train_seconds": 3600.0, "weights": {}}, trained)
+    torch.save(
+        {"train_seconds": 3600.0, "config": {}, "weights": {}}, trained
+    )  # a checkpoint's keys
     seed0 = zoo.entry("regression", 0)
     monkeypatch.setattr(zoo, "find_checkpoint", lambda c, sha, seed: trained if seed == 0 else None)
     assert (
