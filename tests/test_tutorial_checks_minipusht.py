@@ -59,12 +59,12 @@ def test_off_manifold_norm_check():
     with pytest.raises(AssertionError, match="uses the library"):
         checks.check_off_manifold_norm(off_manifold_norm)
 
-    def imports_it(pred, nb):  # found at run time: the module's function is masked
+    def imports_it(pred, nb):  # the import statement inside the answer is seen in its bytecode
         from minipusht.policies import probe
 
         return getattr(probe, "off_manifold" + "_norm")(pred, nb)
 
-    with pytest.raises(AssertionError, match="calls the library"):
+    with pytest.raises(AssertionError, match="imports probe from minipusht.policies"):
         checks.check_off_manifold_norm(imports_it)
 
 
@@ -115,8 +115,21 @@ def test_rollout_check_accepts_the_reference_and_rejects_unclipped_or_delegated_
         r = evaluate(policy, 1, n_action=n_action, reset_seeds=[reset_seed], progress=False)
         return bool(r["successes"][0]), int(r["steps"][0])
 
-    with pytest.raises(AssertionError, match="step the env you are given"):
+    with pytest.raises(AssertionError, match="evaluate is minipusht.policies.evaluation.evaluate"):
         checks.check_rollout(delegated, policy)
+
+    def replayed(policy, env, reset_seed, n_action):  # the library's episode, replayed on env
+        import minipusht
+
+        r = minipusht.evaluate(policy, 1, n_action=n_action, reset_seeds=[reset_seed],
+                               progress=False, trajectories=True)  # fmt: skip
+        env.reset(seed=reset_seed)
+        for action in r["actions"][0]:
+            env.step(action)
+        return bool(r["successes"][0]), len(r["actions"][0])
+
+    with pytest.raises(AssertionError, match="calls the library .*evaluate.* at run time"):
+        checks.check_rollout(replayed, policy)
 
     def replan_every_step(policy, env, reset_seed, n_action):
         return _reference_rollout(policy, env, reset_seed, 1)

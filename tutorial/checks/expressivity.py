@@ -10,10 +10,11 @@ import torch
 
 from toyexp.tasks import sin_inverse
 
-from .guard import call_without
+from .guard import Against, call_without
 
-BANDS = [("toyexp.tasks.sin_inverse", "evaluate"), ("toyexp.tasks.sin_inverse", "bands")]
-GRID_SLOPE = [("toyexp.tasks.sin_inverse", "lipschitz")]
+#: what each check grades against (the answer may not reach it: ``guard.call_without``)
+BANDS = Against("toyexp.tasks.sin_inverse.evaluate", "toyexp.tasks.sin_inverse.bands")
+GRID_SLOPE = Against("toyexp.tasks.sin_inverse.lipschitz")
 
 
 def _data():

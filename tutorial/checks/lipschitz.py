@@ -11,10 +11,15 @@ import scipy.integrate
 
 from theory import lipschitz_bound as lb
 
-from .guard import call_without
+from .guard import Against, call_without
 
-RATE = [("theory.lipschitz_bound", "contraction_rate")]
-LOG_NORM = [("theory.lipschitz_bound", "log_norm")]
+#: what each check grades against (the answer may not reach it: ``guard.call_without``)
+RATE = Against("theory.lipschitz_bound.contraction_rate")
+LOG_NORM = Against("theory.lipschitz_bound.log_norm")  # defined in lipschitz_bound.numerics
+#: the quadrature it is checked against, and numerical integration (the exercise forbids it)
+VIOLATION = Against(
+    "tutorial.checks.lipschitz._violation_quad", forbid=("scipy.integrate.*", "numpy.trapezoid")
+)
 
 
 def _inputs(seed: int, n: int = 50) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +141,7 @@ def check_lemma_violation(violation: Callable[[float, float, float], float]) -> 
         cases.append((kappa, float(s), float(t)))
     for kappa, s, t in cases:
         want = _violation_quad(kappa, s, t)
-        got = float(violation(kappa, s, t))
+        got = float(call_without(violation, VIOLATION, kappa, s, t, what="violation"))
         assert np.isclose(got, want, rtol=1e-6, atol=1e-8), (
             f"kappa={kappa:.3g}, s={s:.3g}, t={t:.3g} (f changes sign at u0 = "
             f"{kappa / (1 + kappa):.3g}): quadrature gives {want:.6g}, you {got:.6g}. Split "

@@ -9,11 +9,16 @@ import torch
 from toyexp.tasks import lie, projection
 from toyexp.tasks._common import residual_ratio
 
-from .guard import call_without
+from .guard import Against, call_without
 
-RESIDUAL = [("toyexp.tasks._common", "residual_ratio")]
-SPAN = [("toyexp.tasks.projection", "span_projector")]
-LIE = [("toyexp.tasks.lie", "evaluate"), ("toyexp.tasks.lie", "per_component")]
+#: what each check grades against (the answer may not reach it: ``guard.call_without``)
+RESIDUAL = Against("toyexp.tasks._common.residual_ratio")  # also projection.residual_ratio
+SPAN = Against("toyexp.tasks.projection.span_projector")
+#: with their helpers (lie.cosine) and the residual ratio they are built from
+LIE = Against(
+    "toyexp.tasks.lie.evaluate", "toyexp.tasks.lie.per_component",
+    "toyexp.tasks._common.residual_ratio",
+)  # fmt: skip
 
 
 def check_residual_fraction(residual_fraction) -> None:

@@ -7,14 +7,15 @@ from minipusht import ENV_ID
 from minipusht.policies.chunk import TrainConfig, make_samples
 from minipusht.policies.evaluation import evaluate
 
-from .guard import call_without
+from .guard import Against, call_without
 
-MAKE_SAMPLES = [
-    ("minipusht.policies.chunk", "make_samples"),
-    ("minipusht.policies.chunk", "chunk_indices"),
-]
-OFF_MANIFOLD = [("minipusht.policies.probe", "off_manifold_norm")]
-FINITE_DIFFERENCE = [("minipusht.studies.lipschitz", "finite_difference_constant")]
+#: what each check grades against (the answer may not reach it: ``guard.call_without``)
+MAKE_SAMPLES = Against(
+    "minipusht.policies.chunk.make_samples", "minipusht.policies.chunk.chunk_indices"
+)
+OFF_MANIFOLD = Against("minipusht.policies.probe.off_manifold_norm")
+FINITE_DIFFERENCE = Against("minipusht.studies.lipschitz.finite_difference_constant")
+ROLLOUT = Against("minipusht.policies.evaluation.evaluate")  # also minipusht.evaluate
 
 
 def _toy_episode(seed: int, steps: int):
@@ -82,7 +83,8 @@ def check_rollout(student_rollout, policy) -> None:
     cases = ((policy, 11, 8), (policy, 12, 4), (_Overshoot(policy), 13, 8))
     for planner, reset_seed, n_action in cases:
         env = _Recorder(gym.make(ENV_ID))
-        got = student_rollout(planner, env, reset_seed, n_action)
+        got = call_without(student_rollout, ROLLOUT, planner, env, reset_seed, n_action,
+                           what="rollout")  # fmt: skip
         env.close()
         assert isinstance(got, tuple) and len(got) == 2, "return (success, steps)"
         success, steps = bool(got[0]), int(got[1])

@@ -10,9 +10,16 @@ import numpy as np
 
 from theory import ridge_surrogate as rs
 
-from .guard import call_without
+from .guard import Against, call_without
 
-SOLVE = [("theory.ridge_surrogate", "solve_ridge"), ("theory.ridge_surrogate", "ridge_population")]
+#: what each check grades against (the answer may not reach it: ``guard.call_without``)
+SOLVE = Against("theory.ridge_surrogate.solve_ridge", "theory.ridge_surrogate.ridge_population")
+COMPOSED = Against(
+    "theory.ridge_surrogate.ridge_population", "theory.ridge_surrogate.solve_ridge",
+    "theory.ridge_surrogate.isotropic_closed_forms",
+)  # fmt: skip
+#: the Jacobian the answer is plugged into, and root finders run on it
+KEEP = Against("theory.ridge_surrogate.second_pass_input_jacobian", forbid=("scipy.optimize.*",))
 
 
 def check_solve_ridge(
@@ -53,7 +60,9 @@ def check_composed_factor_ridge_c(composed_factor: Callable[..., np.ndarray]) ->
         b1, _ = rs.ridge_population(p, lam1, "C")
         b2, c2_map = rs.ridge_population(p, lam2, "C")
         want = np.diag(b2 + c1 * c2_map @ b1) / s
-        got = np.asarray(composed_factor(s, eta, c1, c2, lam1, lam2), float)
+        args = (s, eta, c1, c2, lam1, lam2)
+        got = np.asarray(call_without(composed_factor, COMPOSED, *args, what="composed_factor"))
+        got = got.astype(float)
         paper = rs.isotropic_closed_forms(s, eta, c1, c2, lam1, lam2)["factor"]
         if np.allclose(got, paper, rtol=1e-6) and not np.allclose(got, want, rtol=1e-6):
             raise AssertionError(
@@ -73,7 +82,7 @@ def check_t_star_for_keep(t_star_for_keep: Callable[[float, float], float]) -> N
     error along a direction in which a | o has variance ``v``. Checked with the library's
     second-pass Jacobian c1 C2."""
     for v, keep in ((1.0, 0.5), (1e-4, 0.1), (0.01, 0.9), (4.0, 0.99), (1e-3, 0.5)):
-        t_star = float(t_star_for_keep(v, keep))
+        t_star = float(call_without(t_star_for_keep, KEEP, v, keep, what="t_star_for_keep"))
         assert 0 < t_star < 1, f"t* must lie in (0, 1), got {t_star}"
         p = rs.RidgeProblem(
             theta=np.eye(1),

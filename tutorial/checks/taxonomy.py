@@ -4,9 +4,11 @@ import torch
 
 from toyexp import nets, objectives
 
-from .guard import call_own, call_without
+from .guard import Against, call_own, call_without
 
 LIBRARY_NAMES = ("residual_regression", "mip_nosup")  # the exercise's two library objectives
+#: check_components grades against the library's COMPONENTS of those two
+COMPONENTS = Against(*(f"toyexp.objectives.{name}.COMPONENTS" for name in LIBRARY_NAMES))
 
 
 def _batch(seed: int):
@@ -81,8 +83,7 @@ def check_components(student_components) -> None:
     """``student_components()`` returns the three components of ``residual_regression``,
     ``mip_nosup`` and the notebook's ``noisy_obs_regression`` and ``three_pass_rr``, keyed by
     objective name."""
-    library = [(f"toyexp.objectives.{name}", "COMPONENTS") for name in LIBRARY_NAMES]
-    answer = call_without(student_components, library, what="components()")
+    answer = call_without(student_components, COMPONENTS, what="components()")
     for name in ("residual_regression", "mip_nosup", "noisy_obs_regression", "three_pass_rr"):
         assert name in answer, f"missing {name!r}"
         truth = _truth(name)
