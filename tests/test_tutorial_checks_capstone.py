@@ -38,10 +38,39 @@ def write_objective(tmp_path, monkeypatch):
     return write
 
 
-def test_reference_and_library_objectives_pass(capsys):
+def test_the_reference_passes(capsys):
     assert run(capstone.check_capstone, "tutorial.solutions.mip3")
-    assert run(capstone.check_capstone, "regression")
     assert "check_capstone: passed." in capsys.readouterr().out
+
+
+def test_the_librarys_objectives_are_refused_by_name_path_and_identity(write_objective):
+    for name in ("mip", "regression", "toyexp.objectives.mip"):
+        with pytest.raises(AssertionError, match="is the library's objective"):
+            capstone.check_capstone(name)
+
+    def re_export(text):  # the reference's docstring over MIP's own functions
+        doc = text[: text.index("import torch")]
+        imports = "from toyexp.objectives.mip import COMPONENTS, DEFAULT_NFE, loss, sample\n"
+        return doc + imports + "NAME = 'reexport'\n"
+
+    with pytest.raises(AssertionError, match="loss is the library's .*toyexp.objectives.mip.loss"):
+        capstone.check_capstone(write_objective("reexport", re_export))
+
+    def delegates(text):  # its own file, but the loss calls MIP's
+        return text.replace(
+            "    check_batch(obs, act)\n",
+            "    from toyexp.objectives import mip\n\n"
+            "    return mip.loss(net, obs, act, generator=generator, norm=norm)\n",
+        )
+
+    with pytest.raises(AssertionError, match="imports"):
+        capstone.check_capstone(write_objective("delegates", delegates))
+
+
+def test_a_sampler_that_feeds_a_instead_of_t_a_is_rejected(write_objective):
+    edit = ("        a = at_time(net, obs, t * a, t)\n", "        a = at_time(net, obs, a, t)\n")
+    with pytest.raises(AssertionError, match="feed each pass what it was trained on"):
+        capstone.check_capstone(write_objective("fed_a", [edit]), steps=50)
 
 
 def test_unset_stub_is_not_attempted(capsys):

@@ -5,12 +5,18 @@ The student writes one file, ``toyexp/objectives/<name>.py``, with ``NAME``, ``C
 ``check_capstone(name)`` loads it *by name* (``objectives.get``; a dotted module path also works)
 and grades what the library's consumers rely on:
 
+* it is the student's own: not a library objective by name (``"mip"``), by module path
+  (``toyexp.objectives.mip``) or by identity (a ``loss`` or ``sample`` that is, names, imports or
+  calls a library objective's; ``toyexp.objectives._common``'s helpers are allowed);
 * the interface: the flags are booleans, ``DEFAULT_NFE`` is one of ``VALID_NFE``, the docstring
   states the method;
 * ``loss``: a differentiable scalar for single actions and for chunks ``(B, H, A)``, every random
   draw from ``generator`` (same generator state, same loss, whatever the global seed);
 * ``sample``: ``(B, *act_shape)`` for every ``nfe`` and noise mode it declares, reproducible
   from ``generator`` alike;
+* feeding: on data with the constant action a = 6, every network call of ``sample`` gets
+  inputs whose mean is that of the inputs ``loss`` trained it on at that time (a pass fed ``a``
+  instead of ``t* a`` fails);
 * the toy CLI: ``python -m toyexp --objectives <name>`` parses it and trains one small network
   on a toy task (run in-process here, without writing files);
 * learning: ``toyexp.train.fit(name, ...)`` on the unimodal toy (a = sin(2 o) + noise), read out
@@ -30,10 +36,40 @@ import torch
 
 from toyexp import nets, objectives, population, runner, train
 
+from . import guard
+
 #: max |mean of the samples - sin(2 o)| allowed on the unimodal toy's grid
 TOL = 0.15
 GRID = (-0.6, -0.3, 0.0, 0.3, 0.6)
 SLOPE = 0.7  # the bimodal toy: E[a | o] = 0.7 o, p(a = +1 | o) = (1 + 0.7 o) / 2
+
+
+def library_objectives() -> guard.Against:
+    """What the capstone grades against: every library objective's loss, sample and integrate
+    (with the helpers of their own modules; ``toyexp.objectives._common`` stays allowed)."""
+    return guard.Against(*(
+        f"{module.__name__}.{attr}"
+        for module in objectives.OBJECTIVES.values()
+        for attr in ("loss", "sample", "integrate")
+        if hasattr(module, attr)
+    ))  # fmt: skip
+
+
+def refuse_library(name: str, module: types.ModuleType) -> None:
+    """``AssertionError`` if the objective is the library's: by name, by module path, or by
+    identity (a file whose ``loss`` or ``sample`` is, names or imports a library objective's)."""
+    library = {m.__name__: n for n, m in objectives.OBJECTIVES.items()}
+    assert name not in objectives.OBJECTIVES and module.__name__ not in library, (
+        f"{name!r} is the library's objective {library.get(module.__name__, name)!r}: the "
+        "capstone is an objective of your own, in a file of your own"
+    )
+    against = library_objectives()
+    for attr in ("loss", "sample"):
+        refs = guard.reaches(getattr(module, attr), against)
+        assert not refs, (
+            f"{name}.{attr} is the library's ({'; '.join(refs)}): write your own {attr} (the "
+            "helpers of toyexp.objectives._common are fine)"
+        )
 
 
 def load(name) -> types.ModuleType:
@@ -43,13 +79,15 @@ def load(name) -> types.ModuleType:
     if not isinstance(name, str):
         raise AssertionError(f"give the objective's name as a string, got {name!r}")
     try:
-        return objectives.get(name)
+        module = objectives.get(name)
     except ValueError as exc:
         where = f"toyexp/objectives/{name}.py" if "." not in name else name
         raise AssertionError(
             f"objectives.get({name!r}) fails: {exc}. Create {where} with NAME = "
             f"{name.rsplit('.', 1)[-1]!r} (or give the dotted path of a module elsewhere)"
         ) from None
+    refuse_library(name, module)
+    return module
 
 
 def _valid_nfe(module) -> list[int]:
@@ -141,6 +179,58 @@ def check_sample(module) -> None:
                 )
 
 
+class _Spy(torch.nn.Module):
+    """``net`` that records every input ``(x, t)`` it is called with while ``recording``."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net, self.recording, self.calls = net, False, []
+
+    def forward(self, obs, x, t):
+        if self.recording:
+            t_ = torch.as_tensor(t, dtype=x.dtype).expand(x.shape[0]).detach()
+            self.calls.append((x.detach().flatten(1), t_))
+        return self.net(obs, x, t)
+
+
+#: the constant action of ``check_feeding``: large, so that a pass fed a instead of t a is far
+#: from everything it was trained on
+CONSTANT = 6.0
+
+
+def check_feeding(name: str, module, steps: int = 400) -> None:
+    """Each network call of ``sample`` must be fed what ``loss`` trained it on at that time: on
+    data with the constant action a = 6, every input x the sampler gives the trained network at
+    time t has, on average, the mean of the inputs the loss gave it at times within 0.05 of t
+    (within twice their spread, plus 0.05)."""
+    gen = torch.Generator().manual_seed(0)
+    obs = 2 * torch.rand(2048, 1, generator=gen) - 1
+    act = torch.full_like(obs, CONSTANT)
+    spy = _Spy(_trained(name, (obs, act), steps))
+    spy.recording = True
+    with torch.no_grad():
+        for seed in range(4):
+            module.loss(spy, obs, act, generator=torch.Generator().manual_seed(seed))
+        trained = spy.calls
+        spy.calls = []
+        module.sample(spy, obs[:256], 1, generator=torch.Generator().manual_seed(1))
+    x_train, t_train = (torch.cat(parts) for parts in zip(*trained, strict=True))
+    for x, t in spy.calls:
+        for t_value in t.unique():
+            near = (t_train - t_value).abs() <= 0.05
+            assert near.any(), (
+                f"sample calls the network at t = {t_value:.3g}, a time the loss never trains"
+            )
+            mean, spread = x_train[near].mean(0), x_train[near].std(0) + 0.05
+            fed = x[t == t_value]
+            assert ((fed.mean(0) - mean).abs() <= 2 * spread).all(), (
+                f"with a = {CONSTANT:g} everywhere, the loss trains the network at t = "
+                f"{t_value:.3g} on inputs of mean {mean.mean():.2f} (spread {spread.mean():.2f}), "
+                f"but the sampler feeds it inputs of mean {fed.mean():.2f}: feed each pass what "
+                "it was trained on (e.g. t a, not a)"
+            )
+
+
 def check_cli(name: str) -> None:
     """What ``python -m toyexp --task reconstruction:report --objectives <name> --steps 100``
     does for one seed: parse the spec, train one network, evaluate its read-out."""
@@ -176,8 +266,12 @@ def check_capstone(name, steps: int = 800) -> None:
     """Load the objective called ``name`` and grade it (see the module docstring)."""
     module = load(name)
     check_interface(module)
-    check_loss(module)
-    check_sample(module)
+    against = library_objectives()
+    with guard.watching(against) as hits:
+        check_loss(module)
+        check_sample(module)
+    assert not hits, f"{name} calls the library's objectives ({', '.join(dict.fromkeys(hits))})"
+    check_feeding(name, module)
     check_cli(name)
     data = population.unimodal_data(2048, torch.Generator().manual_seed(0))
     draws = _draws(module, _trained(name, data, steps))
@@ -191,8 +285,9 @@ def check_capstone(name, steps: int = 800) -> None:
 
 
 def describe(name, steps: int = 1000) -> dict:
-    """Train ``name`` on the bimodal toy and measure it as the notebook measures the ten."""
-    module = load(name)
+    """Train ``name`` on the bimodal toy and measure it as the notebook measures the ten (a
+    library objective too: this grades nothing)."""
+    module = objectives.OBJECTIVES[name] if name in objectives.OBJECTIVES else load(name)
     data = population.bimodal_data(2048, torch.Generator().manual_seed(0))
     a = _draws(module, _trained(name, data, steps))
     o = torch.tensor(GRID)

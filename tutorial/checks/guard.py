@@ -203,11 +203,14 @@ class Against:
         return self._banned
 
     def code_ids(self) -> dict[int, str]:
-        return {
-            id(obj.__code__): label
-            for obj, label in self.banned().values()
-            if isinstance(obj, types.FunctionType)
-        }
+        """id of the code object -> label, for every refused Python function (unwrapped: a
+        decorator's wrapper code, e.g. torch.no_grad's, is shared by every function it wraps)."""
+        out = {}
+        for obj, label in self.banned().values():
+            inner = _unwrap(obj)
+            if isinstance(inner, types.FunctionType):
+                out[id(inner.__code__)] = label
+        return out
 
     def module_names(self) -> set[str]:
         return {o.__name__ for o, _ in self.banned().values() if isinstance(o, types.ModuleType)}
