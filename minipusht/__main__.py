@@ -319,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--ship",
         action="store_true",
-        help="copy their checkpoints into minipusht/checkpoints/ (at most 40 MB in all)",
+        help="copy their checkpoints into minipusht/checkpoints/ (all shipped ones within "
+        "minipusht.policies.zoo.SHIP_LIMIT_MB)",
     )
     _add_run_options(p)
     cluster.add_scheduler_option(p)

@@ -47,7 +47,7 @@ VARIANTS = (
     ("mip_dagger_obs", None),
 )
 P1_OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
-SHIP_LIMIT_MB = 40  # all shipped checkpoints together
+SHIP_LIMIT_MB = 45  # all shipped checkpoints together
 HORIZONS = (1, 8, 16, 32)
 
 
