@@ -17,7 +17,6 @@ measures whether they do, for MIP (the paper's method), on the P1 evaluation sta
 
 from __future__ import annotations
 
-from minipusht import report
 from minipusht.policies import zoo
 from minipusht.studies import common
 
@@ -43,10 +42,8 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
     summary = common.write_tables("reduction", rows, out_dir, ("label",))
-    paired = []
-    for o in OBJECTIVES:
-        mine = [r for r in rows if r["objective"] == o]
-        paired += common.paired_rows(mine, f"{o} sum", "label", comparison="horizon_mean - sum")
-    report.write_csv(out_dir / "reduction_paired.csv", paired)
+    (objective,) = OBJECTIVES
+    common.write_paired(rows, f"{objective} sum", "label", out_dir / "reduction_paired.csv",
+                        comparison="horizon_mean - sum")  # fmt: skip
     common.outcome_bars(summary, rows, "label", out_dir / "reduction.png", "Loss reduction")
     return rows
