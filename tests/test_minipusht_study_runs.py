@@ -10,7 +10,15 @@ import torch
 
 from minipusht import data
 from minipusht.policies import training, zoo
-from minipusht.studies import chunk, deterministic, loss, precision, quality, variants
+from minipusht.studies import (
+    chunk,
+    deterministic,
+    loss,
+    precision,
+    quality,
+    reduction,
+    variants,
+)
 
 TINY = {"hidden": 8, "depth": 1, "steps": 4, "batch_size": 32, "ema": None}
 
@@ -67,6 +75,20 @@ def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):
     assert set(norm) == {(f"{o} L1", f"{o} L2") for o in zoo.CORE}
     under_l1 = {p["label"] for p in paired if p["comparison"] == "- regression L1"}
     assert under_l1 == {"flow L1", "mip L1"}
+
+
+def test_reduction_trains_each_convention_and_pairs_theirs_with_ours(tiny_zoo, tmp_path):
+    reduction.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    runs = read(tmp_path / "reduction_runs.csv")
+    assert {(r["label"], r["seed"]) for r in runs} == {
+        (f"mip {r}", s) for r in reduction.REDUCTIONS for s in ("0", "1")
+    }
+    (paired,) = {(p["label"], p["baseline"], p["pairs"]) for p in read(
+        tmp_path / "reduction_paired.csv")}  # fmt: skip
+    assert paired == ("mip horizon_mean", "mip sum", "2")
+    trained = {training.read_state(p)["config"]["loss_reduction"]
+               for p in (tmp_path / "cache").glob("mip-*.pt")}  # fmt: skip
+    assert trained == {"sum", "horizon_mean"}  # both conventions trained, not one twice
 
 
 def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monkeypatch):
