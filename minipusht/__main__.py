@@ -274,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="paper: the authors' Push-T recipe (an MLP 512 wide, 8 blocks, expansion 4, "
         "dropout 0.1; state observations; batch 1024, 300k steps, AdamW 1e-4, 20%% warm-up, EMA "
-        "0.995, clip 10): ~40 hours on 2 CPU cores, for a GPU; flags given beside it win",
+        "0.995, clip 10; their loss: averaged over the horizon, times 0.1): for a GPU; flags given "
+        "beside it win",
     )
     p.add_argument("--data", default=DEFAULT_DATA, help="dataset name in minipusht/data/ or a path")
     p.add_argument("--seed", type=cli.SEED, default=0)
