@@ -41,6 +41,13 @@ class TasksFailed(RuntimeError):
     first one's ``Failure`` (which task, why), in one line."""
 
 
+def raise_failures(failures: list, total: int, what: str, note: str = "") -> None:
+    """``TasksFailed`` naming how many of ``total`` ``what`` failed (then ``note``) and the first
+    ``Failure``; nothing when ``failures`` is empty."""
+    if failures:
+        raise TasksFailed(f"{len(failures)} of {total} {what} failed{note}: {failures[0]}")
+
+
 def connect(address: str, timeout: float | None = None) -> Executor:
     """Run every later sweep on the workers of the dask scheduler at ``address`` (its
     executor is returned); ``ClusterError`` when dask is not installed or nobody answers."""

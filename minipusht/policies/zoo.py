@@ -167,11 +167,7 @@ def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
         label, seconds, checkpoints = out
         cluster.store(checkpoints, training.CACHE_DIR)
         print(f"  trained {label} in {seconds:.0f} s", flush=True)
-    if failures:
-        raise cluster.TasksFailed(
-            f"{len(failures)} of {len(tasks)} policies failed (the others are cached), first: "
-            f"{failures[0]}"
-        )
+    cluster.raise_failures(failures, len(tasks), "policies", " (the others are cached), first")
 
 
 def ship(entries: list[Entry]) -> list[Path]:

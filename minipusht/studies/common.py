@@ -56,11 +56,8 @@ def evaluate_entries(entries, jobs, episodes, progress, key, evals=None) -> list
     tasks = [(e, _checkpoint_bytes(e), episodes, key, evals) for e in entries]
     done = dict(cluster.each(_evaluate_entry, tasks, jobs, label=lambda t: t[0].label,
                              desc="evaluate", progress=progress))  # fmt: skip
-    failures = [str(out) for out in done.values() if isinstance(out, cluster.Failure)]
-    if failures:
-        raise cluster.TasksFailed(
-            f"{len(failures)} of {len(tasks)} evaluations failed: {failures[0]}"
-        )
+    failures = [out for out in done.values() if isinstance(out, cluster.Failure)]
+    cluster.raise_failures(failures, len(tasks), "evaluations")
     return [row for i in range(len(tasks)) for row in done[i]]
 
 
