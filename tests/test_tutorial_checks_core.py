@@ -78,18 +78,19 @@ def test_guard_sees_globals_closures_and_runtime_calls():
     def through_closure(net, obs, act, g):
         return mip.loss(net, obs, act, generator=g)
 
-    assert guard.library_references(through_closure) == ["mip"]
-    assert guard.library_references(mip_loss) == []
+    assert guard.reaches(through_closure, obj_checks.LAB) == ["mip is toyexp.objectives.mip"]
+    assert guard.reaches(mip_loss, obj_checks.LAB) == []
 
-    def at_runtime(net, obs, act, g):  # imports inside the body: only the mask catches it
+    def at_runtime(net, obs, act, g):  # no import statement, no global: only the hook sees it
         import importlib
 
-        return importlib.import_module("toyexp.objectives.mip").loss(net, obs, act, generator=g)
+        module = importlib.import_module("toyexp.objectives." + "mip")
+        return getattr(module, "lo" + "ss")(net, obs, act, generator=g)
 
     net, obs, act = obj_checks._setup(0)
-    with pytest.raises(AssertionError, match="calls a library objective"):
-        guard.call_own(at_runtime, net, obs, act, torch.Generator())
-    # the mask is lifted afterwards
+    with pytest.raises(AssertionError, match="calls the library .*mip.loss.* at run time"):
+        guard.call_without(at_runtime, obj_checks.LAB, net, obs, act, torch.Generator(), what="it")
+    # the hook is lifted afterwards
     assert torch.isfinite(mip.loss(net, obs, act, generator=torch.Generator().manual_seed(0)))
 
 

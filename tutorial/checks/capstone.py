@@ -44,17 +44,6 @@ GRID = (-0.6, -0.3, 0.0, 0.3, 0.6)
 SLOPE = 0.7  # the bimodal toy: E[a | o] = 0.7 o, p(a = +1 | o) = (1 + 0.7 o) / 2
 
 
-def library_objectives() -> guard.Against:
-    """What the capstone grades against: every library objective's loss, sample and integrate
-    (with the helpers of their own modules; ``toyexp.objectives._common`` stays allowed)."""
-    return guard.Against(*(
-        f"{module.__name__}.{attr}"
-        for module in objectives.OBJECTIVES.values()
-        for attr in ("loss", "sample", "integrate")
-        if hasattr(module, attr)
-    ))  # fmt: skip
-
-
 def refuse_library(name: str, module: types.ModuleType) -> None:
     """``AssertionError`` if the objective is the library's: by name, by module path, or by
     identity (a file whose ``loss`` or ``sample`` is, names or imports a library objective's)."""
@@ -63,7 +52,7 @@ def refuse_library(name: str, module: types.ModuleType) -> None:
         f"{name!r} is the library's objective {library.get(module.__name__, name)!r}: the "
         "capstone is an objective of your own, in a file of your own"
     )
-    against = library_objectives()
+    against = guard.library_objectives()
     for attr in ("loss", "sample"):
         refs = guard.reaches(getattr(module, attr), against)
         assert not refs, (
@@ -266,7 +255,7 @@ def check_capstone(name, steps: int = 800) -> None:
     """Load the objective called ``name`` and grade it (see the module docstring)."""
     module = load(name)
     check_interface(module)
-    against = library_objectives()
+    against = guard.library_objectives()
     with guard.watching(against) as hits:
         check_loss(module)
         check_sample(module)

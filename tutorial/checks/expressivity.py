@@ -15,6 +15,7 @@ from .guard import Against, call_without
 #: what each check grades against (the answer may not reach it: ``guard.call_without``)
 BANDS = Against("toyexp.tasks.sin_inverse.evaluate", "toyexp.tasks.sin_inverse.bands")
 GRID_SLOPE = Against("toyexp.tasks.sin_inverse.lipschitz")
+PERIODS = Against("tutorial.checks.expressivity.zero_crossings")  # the check's own count
 
 
 def _data():
@@ -60,14 +61,21 @@ def check_empirical_lipschitz(empirical_lipschitz) -> None:
     )
 
 
+def zero_crossings(low: float, high: float) -> int:
+    """How often sin(1/x) changes sign for x in [low, high], counted on a fine grid in u = 1/x
+    (2e6 intervals: far more than two per period for the bands checked)."""
+    fine = torch.linspace(1 / high, 1 / low, 2_000_001, dtype=torch.float64)
+    return int((torch.sin(fine[1:]).sign() != torch.sin(fine[:-1]).sign()).sum().item())
+
+
 def check_periods_in_band(periods_in_band) -> None:
     """``periods_in_band(low, high) -> float``: how many periods sin(1/x) completes for x in
-    [low, high] (0 < low < high)."""
+    [low, high] (0 < low < high). Checked against a count of zero crossings (the answer may not
+    count them with the check's own ``zero_crossings``)."""
     for low, high in ((0.01, 0.1), (1e-4, 0.1), (0.3, 1.0)):
-        fine = torch.linspace(1 / high, 1 / low, 2_000_001, dtype=torch.float64)
-        crossings = (torch.sin(fine[1:]).sign() != torch.sin(fine[:-1]).sign()).sum().item()
+        crossings = zero_crossings(low, high)
         want = crossings / 2  # two zero crossings per period
-        got = float(periods_in_band(low, high))
+        got = float(call_without(periods_in_band, PERIODS, low, high, what="periods_in_band"))
         assert abs(got - want) <= 1.0, (
             f"periods_in_band({low}, {high}) = {got:.1f}, but sin(1/x) crosses zero "
             f"{crossings} times there (about {want:.0f} periods). Hint: with u = 1/x the "

@@ -1,19 +1,12 @@
-"""Make sure a lab answer is the student's own code, not a call into the library.
+"""Make sure an answer is the student's own code, not a call into the library.
 
-The labs ask for an objective's loss or sampler written from scratch. A check that only compared
-outputs with ``toyexp.objectives`` would accept ``objectives.get("mip").loss`` itself, so every
-lab check calls the answer through ``call_own``, which
-
-* rejects a function whose globals or closure reach into ``toyexp.objectives`` (the package, one
-  of its modules or one of their functions), and
-* runs the function with every objective's ``loss``, ``sample`` and ``integrate`` replaced by a
-  stub that raises, so that a delegation the first test missed still fails.
-
-Every other grader declares, beside it, what it grades against: an ``Against`` of the library
+A check that only compared outputs with the library would accept the library's function itself,
+so every grader declares, beside it, what it grades against: an ``Against`` of the library
 functions its exercise asks the student to write (with the helpers they are built from, in their
 own module) and the routines the exercise forbids (``"scipy.integrate.*"``: every function of
-that module). ``call_without(answer, against, ...)`` refuses an answer that reaches one of them
-*by identity*, whatever name it is bound to:
+that module). The labs of notebooks 00 and 01, which write an objective from scratch, grade
+against every library objective (``library_objectives``). ``call_without(answer, against, ...)``
+refuses an answer that reaches one of them *by identity*, whatever name it is bound to:
 
 * the answer is one of them, or its code (with nested functions and the notebook's own helpers
   it calls, two levels) names a global, closure cell or default that is one of them or one of
@@ -24,8 +17,7 @@ that module). ``call_without(answer, against, ...)`` refuses an answer that reac
 * it calls one at run time (a ``sys.setprofile`` hook compares the code object of every Python
   function called, and every C function called, with the refused ones).
 
-The reference values a check compares with must be computed *outside* ``call_own`` and
-``call_without``.
+The reference values a check compares with must be computed *outside* ``call_without``.
 """
 
 import dis
@@ -38,19 +30,9 @@ from contextlib import ExitStack, contextmanager
 from typing import Any
 from unittest import mock
 
-MASKED = ("loss", "sample", "integrate")
-LIBRARY = "toyexp.objectives"
-
 
 class Delegated(RuntimeError):
-    """Raised by a masked library function called from a student's answer."""
-
-
-def _from_library(obj: Any) -> bool:
-    if isinstance(obj, types.ModuleType):
-        return obj.__name__ == LIBRARY or obj.__name__.startswith(LIBRARY + ".")
-    module = getattr(obj, "__module__", None) or ""
-    return callable(obj) and (module == LIBRARY or module.startswith(LIBRARY + "."))
+    """Raised by a blocked library value read from a student's answer."""
 
 
 def _names(code: types.CodeType) -> set[str]:
@@ -59,65 +41,6 @@ def _names(code: types.CodeType) -> set[str]:
         if isinstance(const, types.CodeType):
             names |= _names(const)
     return names
-
-
-def references(fn: Callable, matches: Callable[[Any], bool]) -> list[str]:
-    """The names through which ``fn`` (globals used by its code, or its closure) reaches an
-    object for which ``matches`` is true."""
-    code = getattr(fn, "__code__", None)
-    if code is None:
-        return []
-    found = [
-        name
-        for name in sorted(_names(code))
-        if name in getattr(fn, "__globals__", {}) and matches(fn.__globals__[name])
-    ]
-    for name, cell in zip(code.co_freevars, fn.__closure__ or (), strict=False):
-        try:
-            if matches(cell.cell_contents):
-                found.append(name)
-        except ValueError:  # an empty cell
-            continue
-    return found
-
-
-def library_references(fn: Callable) -> list[str]:
-    """The names through which ``fn`` reaches ``toyexp.objectives``."""
-    return references(fn, _from_library)
-
-
-@contextmanager
-def library_masked() -> Iterator[None]:
-    """Within the block, every objective's ``loss``, ``sample`` and ``integrate`` raise."""
-    from toyexp import objectives
-
-    def blocked(*_args, **_kwargs):
-        raise Delegated("a library objective was called")
-
-    with ExitStack() as stack:
-        for module in objectives.OBJECTIVES.values():
-            for attr in MASKED:
-                if hasattr(module, attr):
-                    stack.enter_context(mock.patch.object(module, attr, blocked))
-        yield
-
-
-def call_own(fn: Callable, *args: Any, what: str = "this") -> Any:
-    """``fn(*args)`` with the library's objectives masked; ``AssertionError`` if ``fn`` uses
-    them."""
-    refs = library_references(fn)
-    assert not refs, (
-        f"{what} uses the library ({', '.join(refs)} comes from toyexp.objectives): the lab is to "
-        "write it from scratch with the network call net(obs, x, t) only"
-    )
-    try:
-        with library_masked():
-            return fn(*args)
-    except Delegated:
-        raise AssertionError(
-            f"{what} calls a library objective (toyexp.objectives ... loss/sample/integrate): "
-            "write it from scratch with the network call net(obs, x, t) only"
-        ) from None
 
 
 PROJECT = ("toyexp", "theory", "minipusht", "tutorial")
@@ -161,14 +84,15 @@ def _helpers(fn: Callable, depth: int = 2) -> list[types.FunctionType]:
 class Against:
     """What a grader grades against: ``functions``, dotted paths of the library functions (or
     values) the exercise asks for, and ``forbid``, routines the exercise forbids (``"m.*"``:
-    every public function of module ``m``). Resolved once, on first use."""
+    every public function of module ``m``); ``label`` names them all in a hint when listing
+    them would be too long. Resolved once, on first use."""
 
-    def __init__(self, *functions: str, forbid: tuple[str, ...] = ()):
-        self.functions, self.forbid = functions, forbid
+    def __init__(self, *functions: str, forbid: tuple[str, ...] = (), label: str | None = None):
+        self.functions, self.forbid, self.label = functions, forbid, label
         self._banned: dict[int, tuple[Any, str]] | None = None
 
     def names(self) -> str:
-        return ", ".join(self.functions + self.forbid)
+        return self.label or ", ".join(self.functions + self.forbid)
 
     def banned(self) -> dict[int, tuple[Any, str]]:
         """id -> (object, label) of every refused object: the functions, the helpers they call
@@ -214,6 +138,28 @@ class Against:
 
     def module_names(self) -> set[str]:
         return {o.__name__ for o, _ in self.banned().values() if isinstance(o, types.ModuleType)}
+
+
+#: the objectives' shared modules: allowed to the capstone, refused to the from-scratch labs
+SHARED = ("toyexp.objectives._common", "toyexp.objectives._flowmap")
+
+
+def library_objectives(shared: bool = True) -> Against:
+    """Every library objective's ``loss``, ``sample`` and ``integrate``, with the helpers of
+    their own modules. ``shared=False`` also refuses every function of the objectives' shared
+    modules (``SHARED``): a lab written "with the network call only" may not use them."""
+    from toyexp import objectives
+
+    return Against(
+        *(
+            f"{module.__name__}.{attr}"
+            for module in objectives.OBJECTIVES.values()
+            for attr in ("loss", "sample", "integrate")
+            if hasattr(module, attr)
+        ),
+        forbid=() if shared else tuple(f"{name}.*" for name in SHARED),
+        label="the library's objectives (toyexp.objectives)",
+    )
 
 
 def _imports(code: types.CodeType) -> Iterator[tuple[str, tuple[str, ...]]]:

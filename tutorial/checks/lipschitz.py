@@ -14,7 +14,9 @@ from theory import lipschitz_bound as lb
 from .guard import Against, call_without
 
 #: what each check grades against (the answer may not reach it: ``guard.call_without``)
-RATE = Against("theory.lipschitz_bound.contraction_rate")
+#: the library's (linear-interpolant) rate, and the check's own trigonometric references
+RATE = Against("theory.lipschitz_bound.contraction_rate", "tutorial.checks.lipschitz.trig_rate")
+VELOCITY = Against("tutorial.checks.lipschitz.trig_field")  # with trig, the helper it uses
 LOG_NORM = Against("theory.lipschitz_bound.log_norm")  # defined in lipschitz_bound.numerics
 #: the quadrature it is checked against, and numerical integration (the exercise forbids it)
 VIOLATION = Against(
@@ -28,37 +30,47 @@ def _inputs(seed: int, n: int = 50) -> tuple[np.ndarray, np.ndarray]:
 
 
 def trig(t):
-    """The trigonometric interpolant's coefficients (alpha, alpha', beta, beta') at ``t``:
-    I_t = cos(pi t / 2) a_0 + sin(pi t / 2) a_1."""
+    """The trigonometric interpolant's coefficients at ``t`` in the appendix's order
+    (alpha, alpha', beta, beta'): I_t = cos(pi t / 2) a_0 + sin(pi t / 2) a_1, i.e. the noise
+    coefficient sigma_t and the signal coefficient alpha_t of the course's notation
+    (a_0 = z, a_1 = a; tutorial/README.md, "Notation")."""
     h = np.pi / 2
     return np.cos(h * t), -h * np.sin(h * t), np.sin(h * t), h * np.cos(h * t)
 
 
-def _trig_rate(kappa, t):
+def trig_rate(kappa, t):
+    """d/dx b*_t for N(mu, 1/kappa) under the trigonometric interpolant: the slope
+    Cov(dI_t/dt, I_t) / Var(I_t) of the affine conditional expectation, times kappa above and
+    below."""
     al, dal, be, dbe = trig(t)
     return (kappa * al * dal + be * dbe) / (kappa * al**2 + be**2)
+
+
+def trig_field(x, t, mu, sigma2):
+    """b*_t(x) = E[dI_t/dt | I_t = x] for a_1 ~ N(mu, sigma2), a_0 ~ N(0, 1) under the
+    trigonometric interpolant: E[V] + Cov(V, I) / Var(I) (x - E[I]) for the Gaussian pair."""
+    al, dal, be, dbe = trig(t)
+    return dbe * mu + (al * dal + be * dbe * sigma2) / (al**2 + be**2 * sigma2) * (x - be * mu)
 
 
 def check_trig_contraction_rate(contraction_rate: Callable[[float, float], float]) -> None:
     """``contraction_rate(kappa, t)``: d/dx b*_t for the target N(mu, 1/kappa) under the
     trigonometric interpolant I_t = cos(pi t/2) a_0 + sin(pi t/2) a_1 (a_0 ~ N(0, 1)). Checked
-    against a finite difference of the exact conditional-expectation field."""
+    against the closed form ``trig_rate``."""
     kappas, ts = _inputs(0)
     ts = np.clip(ts, 0.01, 0.99)
     for k, t in zip(kappas, ts, strict=True):
         got = float(
             call_without(contraction_rate, RATE, float(k), float(t), what="contraction_rate")
         )
-        al, dal, be, dbe = trig(t)
-        var = 1 / k
-        # b*_t(x) = E[dal a0 + dbe a1 | I_t = x], affine in x: slope Cov(dI, I) / Var(I)
-        slope = (al * dal + be * dbe * var) / (al**2 + be**2 * var)
+        slope = trig_rate(k, t)
         if np.isclose(got, float(lb.contraction_rate(k, t)), rtol=1e-6) and not np.isclose(
             got, slope, rtol=1e-6
         ):
             raise AssertionError(
-                "that is the linear interpolant's rate; redo the derivation with "
-                "alpha_t = cos(pi t / 2), beta_t = sin(pi t / 2)"
+                "that is the linear interpolant's rate; redo the derivation with the noise "
+                "coefficient sigma_t = cos(pi t / 2) and the signal coefficient "
+                "alpha_t = sin(pi t / 2)"
             )
         assert np.isclose(got, slope, rtol=1e-8, atol=1e-10), (
             f"f(kappa={k:.3g}, t={t:.3g}) = {got:.6g}, expected {slope:.6g}. The slope of an "
@@ -77,14 +89,15 @@ def check_trig_gaussian_velocity(
         x, mu = rng.normal(0, 1.5, 2)
         t = float(rng.uniform(0.05, 0.95))
         sigma2 = float(np.exp(rng.uniform(np.log(0.05), np.log(20))))
-        al, dal, be, dbe = trig(t)
-        var_i = al**2 + be**2 * sigma2
-        want = dbe * mu + (al * dal + be * dbe * sigma2) / var_i * (x - be * mu)
-        got = float(gaussian_velocity(float(x), t, float(mu), sigma2))
+        want = trig_field(x, t, mu, sigma2)
+        args = (float(x), t, float(mu), sigma2)
+        got = float(call_without(gaussian_velocity, VELOCITY, *args, what="gaussian_velocity"))
         lin = mu + (t * sigma2 - (1 - t)) / ((1 - t) ** 2 + t**2 * sigma2) * (x - t * mu)
         if np.isclose(got, lin, rtol=1e-6) and not np.isclose(got, want, rtol=1e-6):
-            raise AssertionError("that is the linear interpolant's field; use alpha_t = "
-                                 "cos(pi t / 2), beta_t = sin(pi t / 2)")  # fmt: skip
+            raise AssertionError(
+                "that is the linear interpolant's field; use sigma_t = cos(pi t / 2) on "
+                "z = a_0 and alpha_t = sin(pi t / 2) on a = a_1"
+            )
         assert np.isclose(got, want, rtol=1e-8, atol=1e-10), (
             f"b*_t(x={x:.3g}) with t={t:.3g}, mu={mu:.3g}, sigma2={sigma2:.3g}: got {got:.6g}, "
             f"expected {want:.6g}. Hint: E[V | I = x] = E[V] + Cov(V, I) / Var(I) (x - E[I]) "
@@ -97,7 +110,9 @@ def check_trig_gaussian_velocity(
     a0, a1 = gen.standard_normal(400_000), mu + np.sqrt(sigma2) * gen.standard_normal(400_000)
     i_t, v = al * a0 + be * a1, dal * a0 + dbe * a1
     near = np.abs(i_t - 0.3) < 0.02
-    got = float(gaussian_velocity(0.3, t, mu, sigma2))
+    got = float(
+        call_without(gaussian_velocity, VELOCITY, 0.3, t, mu, sigma2, what="gaussian_velocity")
+    )
     assert abs(v[near].mean() - got) < 0.05, (
         f"Monte Carlo E[dI/dt | I_t = 0.3] = {v[near].mean():.3f}, your field gives {got:.3f}"
     )
@@ -119,7 +134,9 @@ def check_log_norm(log_norm: Callable[[np.ndarray], float]) -> None:
             assert np.isclose(got, want, rtol=1e-9, atol=1e-12), (
                 f"mu_2 = {want:.6g}, got {got:.6g}.{hint}"
             )
-    assert float(log_norm(-np.eye(2))) < 0, "mu_2(-I) = -1: a log norm can be negative"
+    assert float(call_without(log_norm, LOG_NORM, -np.eye(2), what="log_norm")) < 0, (
+        "mu_2(-I) = -1: a log norm can be negative"
+    )
 
 
 def _violation_quad(kappa: float, s: float, t: float) -> float:

@@ -3,8 +3,9 @@
 Two labs write an objective from scratch: flow matching (loss and Euler sampler) and MIP (its
 two-pass loss and sampler). Each lab answer is graded twice: on fresh random inputs against a
 reference, and by training a small network on the bimodal toy with the student's own loss and
-reading it out with the student's own sampler. Every answer runs through ``guard.call_own``: an
-answer that calls ``toyexp.objectives`` is rejected.
+reading it out with the student's own sampler. Every answer runs through ``guard.call_without``
+against ``LAB``: an answer that is, names, imports or calls a library objective (or a function of
+the objectives' shared modules) is rejected.
 """
 
 import types
@@ -13,8 +14,10 @@ import torch
 
 from toyexp import nets, objectives, population, train
 
-from .guard import call_own
+from .guard import call_without, library_objectives
 
+#: what every lab answer is graded against: the library's objectives and their shared modules
+LAB = library_objectives(shared=False)
 T_STAR = 0.9
 #: observations at which the trained toys are read out, and their p(a = +1 | o)
 PROBE = (-0.6, 0.0, 0.6)
@@ -82,8 +85,14 @@ def check_flow_loss(student_loss) -> None:
     for seed, shape in ((0, (3,)), (1, (4, 2))):
         net, obs, act = _setup(seed, shape)
         want = reference_flow_loss(net, obs, act, torch.Generator().manual_seed(seed))
-        got = call_own(
-            student_loss, net, obs, act, torch.Generator().manual_seed(seed), what="my_flow_loss"
+        got = call_without(
+            student_loss,
+            LAB,
+            net,
+            obs,
+            act,
+            torch.Generator().manual_seed(seed),
+            what="my_flow_loss",
         )
         assert torch.is_tensor(got) and got.dim() == 0, "return a scalar tensor"
         gen = torch.Generator().manual_seed(seed)
@@ -105,8 +114,8 @@ def check_flow_sample(student_sample) -> None:
     for seed, shape, nfe in ((0, (3,), 1), (1, (4, 2), 3), (2, (3,), 9)):
         net, obs, _ = _setup(seed, shape)
         want = reference_flow_sample(net, obs, shape, nfe, torch.Generator().manual_seed(seed))
-        got = call_own(
-            student_sample, net, obs, shape, nfe, torch.Generator().manual_seed(seed),
+        got = call_without(
+            student_sample, LAB, net, obs, shape, nfe, torch.Generator().manual_seed(seed),
             what="my_flow_sample",
         )  # fmt: skip
         assert got.shape == want.shape, f"shape {tuple(got.shape)} != {tuple(want.shape)}"
@@ -132,10 +141,17 @@ def check_flow_lab(student_loss, student_sample, steps: int = 1500, tol: float =
 
 def grade_trained_flow(student_loss, student_sample, steps: int = 1500, tol: float = 0.08):
     """The training half of ``check_flow_lab``: mode fractions of the trained toy."""
-    net = call_own(_train, student_loss, steps, what="training with my_flow_loss")
+    net = call_without(_train, LAB, student_loss, steps, what="training with my_flow_loss")
     o = torch.tensor(PROBE)[:, None].repeat_interleave(2000, 0)
-    samples = call_own(
-        student_sample, net, o, (1,), 9, torch.Generator().manual_seed(1), what="my_flow_sample"
+    samples = call_without(
+        student_sample,
+        LAB,
+        net,
+        o,
+        (1,),
+        9,
+        torch.Generator().manual_seed(1),
+        what="my_flow_sample",
     ).view(len(PROBE), -1)
     for row, oi in zip(samples, PROBE, strict=True):
         p = (1 + 0.7 * oi) / 2
@@ -161,8 +177,14 @@ def check_mip_loss(student_loss) -> None:
             net, obs, act, generator=torch.Generator().manual_seed(seed)
         )
         first_only = objectives.get("regression").loss(net, obs, act)
-        got = call_own(
-            student_loss, net, obs, act, torch.Generator().manual_seed(seed), what="my_mip_loss"
+        got = call_without(
+            student_loss,
+            LAB,
+            net,
+            obs,
+            act,
+            torch.Generator().manual_seed(seed),
+            what="my_mip_loss",
         )
         assert torch.is_tensor(got) and got.dim() == 0, "return a scalar tensor"
         if torch.allclose(got, first_only, rtol=1e-4):
@@ -181,7 +203,7 @@ def check_mip_sample(student_sample) -> None:
         mip = objectives.get("mip")
         want = mip.sample(net, obs, shape)
         unscaled = _pi(net, obs, mip.sample(net, obs, shape, nfe=1), T_STAR)
-        got = call_own(student_sample, net, obs, shape, what="my_mip_sample")
+        got = call_without(student_sample, LAB, net, obs, shape, what="my_mip_sample")
         assert got.shape == want.shape, f"shape {tuple(got.shape)} != {tuple(want.shape)}"
         if torch.allclose(got, unscaled, atol=1e-5):
             raise AssertionError(
@@ -205,8 +227,8 @@ def grade_trained_mip(student_loss, student_sample, steps: int = 600) -> None:
     reference = _train(lambda net, obs, act, g: mip.loss(net, obs, act, generator=g), steps)
     o = torch.tensor(PROBE)[:, None]
     want = mip.sample(reference, o, 1)
-    net = call_own(_train, student_loss, steps, what="training with my_mip_loss")
-    got = call_own(student_sample, net, o, (1,), what="my_mip_sample")
+    net = call_without(_train, LAB, student_loss, steps, what="training with my_mip_loss")
+    got = call_without(student_sample, LAB, net, o, (1,), what="my_mip_sample")
     assert torch.allclose(got, want, atol=0.05), (
         f"trained with your loss and read out with your sampler, MIP gives {got[:, 0].tolist()} "
         f"at o = {list(PROBE)}; the library gives {want[:, 0].tolist()}"
@@ -230,6 +252,6 @@ def check_sf_integrator(student_integrate) -> None:
         want = sf.sample(
             net, obs, 3, nfe=nfe, noise="gaussian", generator=torch.Generator().manual_seed(seed)
         )
-        got = call_own(student_integrate, net, obs, z, nfe, what="my_sf_integrate")
+        got = call_without(student_integrate, LAB, net, obs, z, nfe, what="my_sf_integrate")
         assert got.shape == want.shape, f"shape {tuple(got.shape)} != {tuple(want.shape)}"
         assert torch.allclose(got, want, atol=1e-5), f"wrong result for nfe={nfe}"

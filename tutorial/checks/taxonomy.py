@@ -4,11 +4,20 @@ import torch
 
 from toyexp import nets, objectives
 
-from .guard import Against, call_own, call_without
+from .guard import Against, call_without, library_objectives
 
 LIBRARY_NAMES = ("residual_regression", "mip_nosup")  # the exercise's two library objectives
 #: check_components grades against the library's COMPONENTS of those two
 COMPONENTS = Against(*(f"toyexp.objectives.{name}.COMPONENTS" for name in LIBRARY_NAMES))
+#: check_regression_loss grades against the library's objectives (the loss is written from scratch)
+REGRESSION = library_objectives(shared=False)
+#: check_sf_l1_optimum: derived, not trained or sampled (the library's objectives, training loop
+#: and toy data are refused)
+L1_OPTIMUM = Against(
+    *REGRESSION.functions,
+    forbid=("toyexp.train.*", "toyexp.population.*"),
+    label="training or sampling the toy (toyexp.objectives, toyexp.train, toyexp.population)",
+)
 
 
 def _batch(seed: int):
@@ -25,7 +34,7 @@ def check_regression_loss(student_loss) -> None:
     for seed in (0, 1):
         net, obs, act = _batch(seed)
         want = objectives.get("regression").loss(net, obs, act)
-        got = call_own(student_loss, net, obs, act, what="my_regression_loss")
+        got = call_without(student_loss, REGRESSION, net, obs, act, what="my_regression_loss")
         assert torch.is_tensor(got) and got.dim() == 0, "return a scalar tensor"
         if torch.allclose(got, want / act.shape[1], rtol=1e-4):
             raise AssertionError(
@@ -41,7 +50,8 @@ def check_sf_l1_optimum(student_optimum) -> None:
     loss on the notebook's bimodal toy (a = +1 w.p. (1 + 0.7 o) / 2, else -1), for ``o`` of
     shape (N, 1) with o != 0 (at o = 0 every value in [-1, 1] is optimal)."""
     o = torch.tensor([-0.9, -0.5, -0.2, -0.05, 0.05, 0.2, 0.5, 0.9])[:, None]
-    got = torch.as_tensor(student_optimum(o)).float()
+    got = torch.as_tensor(call_without(student_optimum, L1_OPTIMUM, o, what="sf_l1_optimum"))
+    got = got.float()
     assert got.shape == o.shape, f"return shape {tuple(o.shape)}, got {tuple(got.shape)}"
     if torch.allclose(got, 0.7 * o, atol=1e-3):
         raise AssertionError(
