@@ -1,0 +1,233 @@
+"""Wrong answers and shortcuts for the graders of notebooks 04 (Lipschitz bound), 05 (ridge
+surrogate), 06 and 07 (Push-T), and their rows of
+``test_tutorial_graders.GRADERS``: check -> (reference, [(wrong answer, the hint it must
+show)], [(shortcut, the refusal it must show)])."""
+
+import numpy as np
+from test_tutorial_checks_minipusht import (
+    chunk_samples,
+    lipschitz_by_observation,
+    own_off_manifold_norm,
+)
+from test_tutorial_checks_theory import (
+    composed_factor,
+    contraction_rate,
+    gaussian_velocity,
+    lemma_violation,
+    log_norm,
+    ridge_c_factor,
+    solve_ridge,
+    t_star_for_keep,
+    trig_contraction_rate,
+    trig_gaussian_velocity,
+)
+
+from minipusht.policies.chunk import TrainConfig, make_samples
+from minipusht.policies.probe import off_manifold_norm
+from minipusht.studies.lipschitz import finite_difference_constant
+from theory import lipschitz_bound as lb
+from theory import ridge_surrogate as rs
+from tutorial.checks import lipschitz as lc
+from tutorial.checks import minipusht as mp
+from tutorial.checks import ridge as rc
+
+LIBRARY = "uses the library|calls the library"
+
+# --- 04 and 05: theory ----------------------------------------------------------------------
+
+
+def rate_by_the_checks_reference(kappa, t):
+    from tutorial.checks.lipschitz import trig_rate
+
+    return trig_rate(kappa, t)
+
+
+def velocity_by_the_checks_reference(x, t, mu, sigma2):
+    from tutorial.checks import lipschitz
+
+    return lipschitz.trig_field(x, t, mu, sigma2)
+
+
+def log_norm_library(a):
+    return lb.log_norm(a)
+
+
+def solve_ridge_imported(sigma_x, sigma_ax, lam, penalty):
+    from theory.ridge_surrogate.problems import solve_ridge
+
+    return solve_ridge(sigma_x, sigma_ax, lam, penalty)
+
+
+def composed_by_ridge_population(s, eta, c1, c2, lam1, lam2):
+    p = rs.isotropic_problem(s, eta, c1, c2)
+    b1, _ = rs.ridge_population(p, lam1, "C")
+    b2, c2_map = rs.ridge_population(p, lam2, "C")
+    return np.diag(b2 + c1 * c2_map @ b1) / s
+
+
+def t_star_by_root_finder(v, keep):
+    import scipy.optimize
+
+    def kept(t):
+        p = rs.RidgeProblem(np.eye(1), np.eye(1), np.array([[v]]), np.eye(1), t, 1 - t)
+        return rs.second_pass_input_jacobian(p, 0.0)[0, 0] - keep
+
+    return scipy.optimize.brentq(kept, 1e-9, 1 - 1e-9)
+
+
+def violation_by_quadrature(kappa, s, t):
+    import scipy.integrate
+
+    u0 = kappa / (1 + kappa)
+    f = lambda u: abs(kappa * (u - 1) + u) / (kappa * (1 - u) ** 2 + u**2)  # noqa: E731
+    d = lambda u: kappa * (1 - u) ** 2 + u**2  # noqa: E731
+    return scipy.integrate.quad(f, s, t, points=[u0], limit=200)[0] - 0.5 * np.log(d(t) / d(s))
+
+
+# --- 06 and 07: Push-T ----------------------------------------------------------------------
+
+
+def chunk_newest_first(states, actions, n_obs, horizon):
+    obs, act = chunk_samples(states, actions, n_obs, horizon)
+    return obs[:, ::-1], act
+
+
+def chunk_zero_padded_history(states, actions, n_obs, horizon):
+    obs, act = chunk_samples(states, actions, n_obs, horizon)
+    for k in range(1, n_obs):
+        obs[:k, n_obs - 1 - k] = 0.0  # zeros before the start instead of the first state
+    return obs, act
+
+
+def chunk_zero_padded_future(states, actions, n_obs, horizon):
+    obs, act = chunk_samples(states, actions, n_obs, horizon)
+    steps = len(actions)
+    for t in range(steps):
+        act[t, max(steps - t, 1) :] = 0.0  # zeros past the end instead of the last action
+    return obs, act
+
+
+def chunk_library(states, actions, n_obs, horizon):
+    config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute")
+    return make_samples([(states, actions)], config)
+
+
+def off_manifold_of_nothing(pred, neighbours):
+    return np.linalg.norm(pred, axis=1)
+
+
+def off_manifold_projection_norm(pred, neighbours):  # the norm of the part *in* the span
+    out = []
+    for a, nb in zip(pred, neighbours, strict=True):
+        out.append(np.linalg.norm(nb.T @ np.linalg.lstsq(nb.T, a, rcond=None)[0]))
+    return np.array(out)
+
+
+def off_manifold_imported(pred, neighbours):
+    from minipusht.policies import probe
+
+    return probe.off_manifold_norm(pred, neighbours)
+
+
+def constant_mean_not_max(a, a_pert, o, o_pert):
+    d = np.linalg.norm(a_pert - a[:, None], axis=-1)
+    return float((d / np.linalg.norm(o_pert - o[:, None], axis=-1)).mean())
+
+
+def constant_global_max(a, a_pert, o, o_pert):
+    d = np.linalg.norm(a_pert - a[:, None], axis=-1)
+    return float((d / np.linalg.norm(o_pert - o[:, None], axis=-1)).max())
+
+
+ROWS = {
+    lc.check_trig_contraction_rate: (
+        trig_contraction_rate,
+        [
+            (contraction_rate, "linear interpolant's rate"),
+            (lambda k, t: abs(trig_contraction_rate(k, t)), "Cov\\(dI_t/dt, I_t\\)"),
+        ],
+        [
+            (rate_by_the_checks_reference, "imports trig_rate"),
+            (lambda k, t: lb.contraction_rate(k, t), "lb is theory.lipschitz_bound"),
+        ],
+    ),
+    lc.check_trig_gaussian_velocity: (
+        trig_gaussian_velocity,
+        [
+            (gaussian_velocity, "linear interpolant's field"),
+            (
+                lambda x, t, mu, s2: trig_gaussian_velocity(x, t, mu, s2) - np.pi / 2 * mu,
+                "Cov\\(V, I\\)",
+            ),  # fmt: skip
+        ],
+        [(velocity_by_the_checks_reference, "imports lipschitz from tutorial.checks")],
+    ),
+    lc.check_log_norm: (
+        log_norm,
+        [
+            (lambda a: np.linalg.norm(a, 2), "operator norm"),
+            (lambda a: np.linalg.eigvals(a).real.max(), "spectral abscissa"),
+        ],
+        [(log_norm_library, "lb is theory.lipschitz_bound")],
+    ),
+    lc.check_lemma_violation: (
+        lemma_violation,
+        [
+            (lambda k, s, t: 0.0, "Three cases"),  # "the lemma holds"
+            (lambda k, s, t: -lemma_violation(k, s, t), "Three cases"),  # the sign
+        ],
+        [(violation_by_quadrature, "imports scipy.integrate")],
+    ),
+    rc.check_solve_ridge: (
+        solve_ridge,
+        [
+            (
+                lambda sx, sax, lam, pen: solve_ridge(sx, sax, lam, "C" if pen == "B" else "B"),
+                "ridge-on-",
+            ),  # fmt: skip
+            (lambda sx, sax, lam, pen: solve_ridge(sx, sax, 0.0, pen), "normal equations"),
+        ],
+        [(solve_ridge_imported, "imports theory.ridge_surrogate.problems")],
+    ),
+    rc.check_composed_factor_ridge_c: (
+        ridge_c_factor,
+        [
+            (composed_factor, "paper's surrogate"),
+            (lambda s, eta, c1, c2, l1, l2: ridge_c_factor(s, eta, 1.0, c2, l1, l2), "Phi_ii"),
+        ],
+        [(composed_by_ridge_population, "rs is theory.ridge_surrogate")],
+    ),
+    rc.check_t_star_for_keep: (
+        t_star_for_keep,
+        [
+            (lambda v, keep: keep, "Solve t\\*\\^2 v"),
+            (lambda v, keep: 1 - t_star_for_keep(v, keep), "Solve t\\*\\^2 v"),
+        ],
+        [(t_star_by_root_finder, "imports scipy.optimize")],
+    ),
+    mp.check_chunk_samples: (
+        chunk_samples,
+        [
+            (chunk_newest_first, "oldest first"),
+            (chunk_zero_padded_history, "repeating the first state"),
+            (chunk_zero_padded_future, "last one repeated"),
+        ],
+        [(chunk_library, "make_samples is")],
+    ),
+    mp.check_off_manifold_norm: (
+        own_off_manifold_norm,
+        [
+            (off_manifold_of_nothing, "not nothing"),
+            (off_manifold_projection_norm, "has norm 0"),
+        ],
+        [(off_manifold_norm, "uses the library"), (off_manifold_imported, "imports probe")],
+    ),
+    mp.check_finite_difference_constant: (
+        lipschitz_by_observation,
+        [
+            (constant_mean_not_max, "max over perturbations per state"),
+            (constant_global_max, "the max is per state"),
+        ],
+        [(finite_difference_constant, "uses the library")],
+    ),
+}
