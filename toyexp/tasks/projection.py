@@ -33,13 +33,14 @@ window (or of its complement) and then over the 9 boundaries:
   its "subspace diagonal" (the fraction of the error that leaves the local subspace).
 - ``offdiag_pred`` / ``offdiag_err``: r(g_hat, Pt_j) / r(g_hat - g, Pt_j) for c outside W_j,
   i.e. each point tested against the subspaces of boundaries it does not belong to
-  (cross-interval; large for every model, and the report's ~0.78 is near the chance value).
+  (cross-interval; large for every model: compare it with the ``ref:gaussian`` row).
 - ``subspace_pred`` / ``subspace_err``: r(g_hat, P_{i(c)}) / r(g_hat - g, P_{i(c)}) over every
   evaluation point, with the point's own rank-3 projector: the most direct "off-subspace
   error". (The authors' code's "diagonal" is this error form, on 20 points per interval.)
 
-Chance: a random direction in R^8 has r ~ 0.78 against a rank-3 projector and ~0.48 against a
-rank-6 one; the runner's ``ref:gaussian`` row measures these on the same points.
+Chance: a random direction in R^8 keeps a fraction of about sqrt(5/8) of its norm off a rank-3
+projector's span and about sqrt(2/8) off a rank-6 one; the runner's ``ref:gaussian`` row
+measures these on the same points (notebook 03 computes them).
 """
 
 import math
