@@ -70,7 +70,7 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
         "loss_reduction": "sum: the error summed over the chunk (the paper's equations); "
         "horizon_mean: averaged over its horizon (the authors' code)",
         "loss_scale": "factor on the loss before the backward pass and any clipping",
-        "precision": "training arithmetic (bf16: bfloat16 autocast, ~2.5x faster on AVX-512 BF16)",
+        "precision": "training arithmetic (bf16: bfloat16 autocast; minipusht.bench times both)",
     }
     for f in fields(TrainConfig):
         default = f.default

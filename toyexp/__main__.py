@@ -1,13 +1,13 @@
 """``python -m toyexp``: the paper's toy experiments (claims E1 and A3), tables and figures.
 
-    python -m toyexp                                  # every task, 3 seeds, L2 (~3 min)
+    python -m toyexp                                  # every task, 3 seeds, L2
     python -m toyexp --task projection:report --objectives regression mip mip@1 --seeds 0
-    python -m toyexp --full                           # 256 wide, both conds and losses (~30 min)
+    python -m toyexp --full                           # 256 wide, both conds and losses
     python -m toyexp --task lie --steps 250 1000 4000 # a training-length sweep
     python -m toyexp --shortcuts --jobs 1             # S1: CTM, LMD, MeanFlow vs MIP and flow
 
-See ``toyexp/runner.py`` for the objective spec syntax and ``toyexp/tasks/*.py`` for the data
-and every metric.
+Wall times of the committed runs: ``toyexp/results/README.md``. See ``toyexp/runner.py`` for
+the objective spec syntax and ``toyexp/tasks/*.py`` for the data and every metric.
 """
 
 import argparse
@@ -129,7 +129,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         action="store_true",
         help="closer to the paper's scale: 256 wide, 3 blocks, each task's full_steps, "
         "both conditionings and both losses, the report's modes on the resolvable tasks "
-        "(about 30 min on 2 cores, measured with --sequential)",
+        "(its wall time: toyexp/results/README.md, full/)",
     )
     parser.add_argument(
         "--shortcuts",

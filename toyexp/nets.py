@@ -15,8 +15,8 @@ Why the observation also enters at the bottom under FiLM: with FiLM alone, an ob
 feeds a constant action input (regression, SF, the first pass of every two-pass policy) starts
 from a zero residual stream that FiLM can only shift, and fits even a smooth function of o
 tens of times more slowly than flow, whose action input varies. Measured with a FiLM-only
-version of this network on sin(1/x) after 1000 steps: smooth-band MSE 0.054 for regression
-against 0.002 for flow; with the observation at the bottom regression reaches 0.0002
+version of this network on sin(1/x) after 1000 steps: regression's smooth-band MSE far above
+flow's; with the observation at the bottom regression fits the smooth band as flow does
 (``toyexp/results/steps_sin/``). That would hand the GCPs an advantage of optimisation speed,
 the architectural confound the paper's controlled comparison removes.
 

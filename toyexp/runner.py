@@ -55,7 +55,7 @@ CONDS = ("film", "concat")
 LOSSES = ("l2", "l1")
 FULL_SIZE = {"hidden": 256, "depth": 3}
 # Seeds train together up to this width: ``python -m toyexp.bench --batching`` measured 3 seeds
-# batched (fused Adam) at about 0.7x the time of 3 in turn 64 wide, and slower than in turn
+# batched (fused Adam) faster than 3 in turn 64 wide, and slower than in turn
 # 256 wide, where this CPU's batched matmuls lose to separate ones (toyexp/results/README.md).
 BATCH_SEEDS_UP_TO = 64
 # --full defaults: the report's five modes (regression, flow, its "straight flow", MIP, MIP one

@@ -29,7 +29,7 @@ before the scale.
 
 ``precision="bf16"`` runs each loss (forward, and so the backward) under bfloat16 autocast:
 matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision). On CPUs with
-bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is ~2.5x faster; the
+bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is faster; the
 trained network is then used in float32. ``python -m minipusht.bench`` prints both rates.
 """
 
@@ -150,7 +150,7 @@ def fit(
             authors' code's: divided by the chunk length ``H``; see above).
         loss_scale: factor on the loss before the backward pass (1: none; see above).
         fused: Adam's fused update (one kernel per parameter) instead of the multi-tensor
-            ``foreach`` one: 3-4x faster optimiser steps for small networks, the same update up
+            ``foreach`` one: faster for small networks (toyexp.bench --batching), the same update up
             to float rounding (so not bitwise the weights of a ``foreach`` run).
         callback: ``callback(step, model)`` after ``step`` steps (every ``callback_every``, and
             after the last), with the averaged weights under EMA; it must not change them.

@@ -100,7 +100,7 @@ class Demos:
 
 
 def validation_demos(train: Demos) -> Demos:
-    """Fresh expert demonstrations (``VALIDATION``: style, episodes, seed; collected in ~2 s)
+    """Fresh expert demonstrations (``VALIDATION``: style, episodes, seed)
     in ``train``'s normalisation. Their reset seeds are disjoint from the shipped data's."""
     style, episodes, seed = VALIDATION
     ds = data.collect(style, episodes, seed, progress=False)

@@ -1,6 +1,6 @@
 """Claim P3: a nearest-neighbour (VINN-style) policy is far worse on precise tasks.
 
-    python -m minipusht knn                              # all 1000 demos and one third, ~4 min
+    python -m minipusht knn                              # all 1000 demos and one third
     python -m minipusht knn --seeds 0 1 2 --out minipusht/results   # the committed results
 
 ``NearestNeighbourPolicy`` (k = 5) at every chunk length of ``zoo.HORIZONS``, executing half of

@@ -2,7 +2,7 @@
 Constant Estimation via Action Perturbation"; the paper's state Push-T: regression 0.90,
 flow 0.45).
 
-    python -m minipusht lipschitz                 # shipped seed-0 policies, ~1 min
+    python -m minipusht lipschitz                 # shipped seed-0 policies
     python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results   # the committed results
 
 Per policy, on the ``N_STATES`` most ambiguous demonstration steps (``probe.critical_states``)

@@ -1,6 +1,6 @@
 """Claims C2, A2 and P2: function evaluations, validation loss, and where flow's chunks go.
 
-    python -m minipusht nfe                  # shipped seed-0 policies, ~2 min
+    python -m minipusht nfe                  # shipped seed-0 policies
     python -m minipusht nfe --seeds 0 1 2 --out minipusht/results   # the committed results
 
 C2 (Section 4.2): only MIP and flow improve with more function evaluations; straight flow

@@ -112,7 +112,7 @@ KNOBS: dict[str, list[tuple[str, dict, str | None, tuple[str, ...]]]] = {
          OBJECTIVES),
         ("256x4, block-frame obs and actions, EMA 0.999", COMBINED, None, OBJECTIVES),
     ],
-    # The last combination trained in bfloat16 mixed precision (~2.5x faster a step): same
+    # The last combination trained in bfloat16 mixed precision (minipusht.bench): same
     # steps, then what the saved time buys.
     "precision": [("combined, bf16 autocast", COMBINED | BF16, None, OBJECTIVES)],
     "budget": [("combined, bf16, 60k steps", COMBINED | BF16 | {"steps": 60_000}, None,

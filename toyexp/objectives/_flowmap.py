@@ -23,7 +23,7 @@ an objective's Jacobian-vector product keeps fixed (LMD differentiates in t, Mea
 the derivative passes through the raw gap column and not through ``ConditionalMLP``'s sinusoidal
 time features, whose frequencies reach 128 cycles per unit time. With the derivative through
 those features, on the bimodal toy (1000 steps, lr 2e-3), MeanFlow's loss, whose target holds
-the derivative, ended at 114 instead of 2.3, and LMD's at 5.6 instead of 0.15.
+the derivative, and LMD's ended far above their losses through the gap column.
 
 Sampling with n = ``nfe`` jumps on the grid t_k = k / n from x_0 = z:
 x_{k+1} = X_{t_k, t_{k+1}}(x_k) = x_k + (1/n) u(o, x_k, t_k, t_{k+1}). One jump is one network
