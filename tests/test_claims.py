@@ -3,7 +3,9 @@ the registry's, every claim ID appears once, and every command, result file and 
 names exists (commands are parsed by their own CLI's parser, so a renamed option fails here)."""
 
 import importlib.util
+import re
 import shlex
+from decimal import ROUND_HALF_EVEN, ROUND_HALF_UP, Decimal
 from pathlib import Path
 
 import pytest
@@ -101,3 +103,45 @@ def test_cells_stay_short():
     for c in CLAIMS:
         assert len(c.ours) <= 420, f"{c.id}: 'ours' is {len(c.ours)} characters"
         assert Path(c.section.split("#")[0]).suffix in ("", ".md"), c.id
+
+
+# A measured number in an "ours" cell: a decimal fraction (counts of seeds, episodes, steps and
+# states are integers, and percentages are rounded shares of such counts, so neither is read).
+MEASURED = re.compile(r"(?<![\w.])[+-]?\d+\.\d+")
+FILE_NUMBER = re.compile(r"[+-]?\d+\.\d+(?:e[+-]?\d+)?")
+
+
+def _result_numbers(claim) -> list[Decimal]:
+    """Every decimal number in the committed files behind ``claim``: each CSV it names and the
+    CSVs of the same study beside it (``p1_summary.csv`` -> ``p1*.csv``), each README it names
+    and the CSVs in that README's folder."""
+    texts = []
+    for name in claim.results:
+        path = claims.REPO / name
+        if path.suffix == ".csv":
+            texts += [p.read_text() for p in path.parent.glob(path.stem.split("_")[0] + "*.csv")]
+        elif path.suffix == ".md":
+            texts += [path.read_text()] + [p.read_text() for p in path.parent.glob("*.csv")]
+    return [Decimal(s) for text in texts for s in FILE_NUMBER.findall(text)]
+
+
+def _rounds_to(value: Decimal, shown: str) -> bool:
+    """``value`` written to ``shown``'s decimals (half up or half even: a CSV's 0.0255 may be
+    written 0.026 or 0.025) is ``shown``, up to its sign (a difference may be quoted either
+    way round)."""
+    quantum = Decimal(1).scaleb(-len(shown.split(".")[1]))
+    target = abs(Decimal(shown))
+    return any(abs(value).quantize(quantum, rounding=r) == target
+               for r in (ROUND_HALF_UP, ROUND_HALF_EVEN))  # fmt: skip
+
+
+@pytest.mark.parametrize("claim", CLAIMS, ids=[c.id for c in CLAIMS])
+def test_every_number_in_a_claims_ours_cell_is_in_its_committed_results(claim):
+    """The registry's numbers are copied by hand from the committed results: each decimal in
+    the "ours" cell must be some number of those results, written to the cell's precision. A
+    regenerated result that moves a number, or a typo in the cell, fails here."""
+    numbers = _result_numbers(claim)
+    assert numbers, f"{claim.id}: no committed numbers behind it"
+    missing = [s for s in MEASURED.findall(claim.ours)
+               if not any(_rounds_to(v, s) for v in numbers)]  # fmt: skip
+    assert not missing, f"{claim.id}: {missing} are in no file of {claim.results}"

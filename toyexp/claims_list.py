@@ -1,6 +1,7 @@
 """The registry's rows (``toyexp.claims``): one ``Claim`` per claim ID, in the order of the
-claims list. Numbers here are copied from the committed results they link; when a result is
-regenerated, its row is rewritten and the README table with ``python -m toyexp.claims --write``."""
+claims list. Numbers here are copied from the committed results they link (each decimal is
+checked against those files by ``tests/test_claims.py``); when a result is regenerated, its row
+is rewritten and the README table with ``python -m toyexp.claims --write``."""
 
 from toyexp.claims import Claim
 
@@ -187,7 +188,7 @@ CLAIMS = [
     ),
     Claim(
         "R1", "ridge surrogate closed forms (B, C, rho_i, Phi) and their special cases",
-        "All 20 formulas exact in sympy; block formulas to 0.0034 x (1e3 eps cond) on random SPD "
+        "All 20 formulas exact in sympy; block formulas to 0.0033 x (1e3 eps cond) on random SPD "
         "covariances; Monte Carlo converges at slope -0.5. Caveat: c_2 = 0 => B = 0 needs "
         "eta > 0 or lambda > 0.",
         ("python -m theory",), "**reproduced**", ("theory/results/README.md",),
