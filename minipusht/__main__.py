@@ -79,6 +79,7 @@ def _eval(args: argparse.Namespace) -> None:
     from minipusht.policies.evaluation import evaluate
     from minipusht.policies.render import rollout_gif
     from minipusht.policies.training import load_checkpoint
+    from minipusht.studies.common import n_action
 
     _threads(args)
     policy, meta = load_checkpoint(args.checkpoint)
@@ -86,7 +87,7 @@ def _eval(args: argparse.Namespace) -> None:
         policy,
         args.episodes,
         args.seed,
-        n_action=args.n_action,
+        n_action=n_action(policy) if args.n_action is None else args.n_action,
         nfe=args.nfe,
         noise=args.noise,
         record=4 if args.gif else 0,
@@ -109,30 +110,19 @@ def _eval(args: argparse.Namespace) -> None:
 
 
 def _study(args: argparse.Namespace) -> None:
-    """Run one study (its ``cli`` hook if it has one, else its ``run``), then record the
-    command line, seeds, git commit and wall time in ``<command>_run.txt`` beside its
-    results."""
+    """Run one study with the options parsed from its declaration, then record the command
+    line, seeds, git commit and wall time in ``<command>_run.txt`` beside its results."""
     with files.hold(out_dir_of(args)):  # one run per results folder
         _study_locked(args)
 
 
 def _study_locked(args: argparse.Namespace) -> None:
     _threads(args)
-    module = studies.get(args.command)
+    study = studies.get(args.command)
     start = time.perf_counter()
-    if hasattr(module, "cli"):
-        wrote = module.cli(args) is not False
-    else:
-        module.run(
-            seeds=tuple(args.seeds),
-            jobs=args.jobs,
-            episodes=args.episodes,
-            out_dir=args.out,
-            progress=not args.quiet,
-        )
-        wrote = True
+    study.from_args(args)
     wall = time.perf_counter() - start
-    if wrote:
+    if study.records_run(args):
         records.write_run_txt(
             out_dir_of(args),
             ["python", "-m", "minipusht", *args.argv],
@@ -169,11 +159,6 @@ def _zoo(args: argparse.Namespace) -> None:
         print(f"shipped in {zoo.SHIPPED_DIR} (float16)")
 
 
-# Studies that train inside their own tasks (their checkpoints and curves would stay on the
-# workers): no --scheduler for them. The others train through the zoo and evaluate from bytes.
-TRAIN_IN_TASKS = ("p1", "recipe")
-
-
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
     p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
@@ -187,37 +172,26 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_study(sub, name: str) -> None:
-    """The subcommand of study ``name``: every study's options, then its own."""
-    import inspect
-
-    module = studies.get(name)
-    summary = studies.help_line(module)
+    """The subcommand of study ``name``, from its declaration (``studies.Study``): every
+    study's options with its defaults, its own, and ``--scheduler`` for the studies that train
+    through the zoo (the others train inside their own tasks, whose checkpoints and curves would
+    stay on the workers)."""
+    study = studies.get(name)
+    summary = study.help_line()
     p = sub.add_parser(
         name,
         help=summary,
-        description=getattr(module, "DESCRIPTION", None)
+        description=study.description
         or f"{summary}. Trains missing policies through the zoo, evaluates, and writes "
         f"{name}*.csv, {name}*.png and {name}_run.txt to --out (default outputs/minipusht/{name}; "
         "the committed results: --out minipusht/results).",
     )
-    p.add_argument(
-        "--out", default=None, help=f"results folder (default: outputs/minipusht/{name})"
-    )
-    p.add_argument(
-        "--seeds", type=cli.SEED, nargs="+", default=list(getattr(module, "SEEDS", (0,))),
-        help="training seeds (seed 0's policies ship)",
-    )  # fmt: skip
-    p.add_argument(
-        "--jobs", type=cli.JOBS, default=getattr(module, "JOBS", 2),
-        help="policies trained at once (processes; 2 cores)",
-    )  # fmt: skip
-    if "episodes" in inspect.signature(module.run).parameters:
-        p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
+    study.add_to(p)
     _add_run_options(p)
-    if name not in TRAIN_IN_TASKS:
+    if study.needs is not None:
         cluster.add_scheduler_option(p)
-    if hasattr(module, "add_arguments"):
-        module.add_arguments(p)
+    for option in study.options:
+        option.add_to(p)
     p.set_defaults(func=_study)
 
 
@@ -292,7 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=cli.SEED, default=0, help="initial states and sampling noise")
-    p.add_argument("--n-action", type=int, default=8, help="actions executed per chunk")
+    p.add_argument(
+        "--n-action", type=int, default=None, help="actions executed per chunk (default: half)"
+    )
     p.add_argument("--nfe", type=int, default=None, help="function evaluations (objective default)")
     p.add_argument("--noise", default=None, help="sampling noise mode (objective default)")
     p.add_argument("--gif", default=None, help="also write a GIF of the first 4 episodes here")

@@ -140,16 +140,18 @@ def test_recipe_search_writes_curves_point_by_point_and_resumes(tiny_demos, tmp_
         evaluation, "evaluate", lambda *a, **k: plain_evaluate(*a, **k | {"max_steps": 8})
     )
     out = tmp_path / "search"
-    rows = recipe.run(["base"], ("regression", "flow"), out_dir=out)
+    rows = recipe.STUDY(knobs=["base"], objectives=("regression", "flow"), jobs=1, out_dir=out)
     curve = [r for r in rows if r["knob"] == "base"]
     assert [int(r["step"]) for r in curve] == [2, 4, 6, 8] * 2
     assert {r["setting"] for r in rows if r["knob"] == "nfe"} == {"1 Euler steps"}
     assert {"recipe_runs.csv", "recipe.csv", "recipe.png"} <= {p.name for p in out.iterdir()}
-    assert recipe.run(["base"], ("regression", "flow"), out_dir=out) == rows  # resumed: nothing
+    assert (
+        recipe.STUDY(knobs=["base"], objectives=("regression", "flow"), jobs=1, out_dir=out) == rows
+    )  # resumed: nothing
     # An interrupted run's first points, as a killed process leaves them, are redone whole.
     partial = [r for r in rows if r["objective"] == "regression"][:2]
     report.write_csv(out / "recipe_runs.csv", partial)
-    again = recipe.run(["base"], ("regression",), out_dir=out)
+    again = recipe.STUDY(knobs=["base"], objectives=("regression",), jobs=1, out_dir=out)
     assert [int(r["step"]) for r in again] == [2, 4, 6, 8]
 
 

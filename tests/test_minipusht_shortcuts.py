@@ -51,7 +51,7 @@ def test_shortcuts_study_writes_its_table_pairs_and_figure(tiny_demos, tmp_path,
         shortcuts, "needs", lambda seed: [replace(e, seed=seed) for e in tiny.values()]
     )
     out = tmp_path / "out"
-    rows = shortcuts.run(seeds=(0, 1), episodes=1, out_dir=out, progress=False)
+    rows = shortcuts.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=out, progress=False)
     labels = ["mip", "ctm", "lmd", "meanflow", "flow NFE 2", "flow NFE 9"]
     assert [r["label"] for r in rows[:6]] == labels and len(rows) == 12
     ctm = [r for r in rows if r["label"] == "ctm"]

@@ -276,7 +276,7 @@ def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():
     "argv, message",
     [
         (["zoo", "--study", "bogus"], "invalid choice: 'bogus'"),
-        (["lipschitz", "--episodes", "0"], "--episodes must be positive"),
+        (["knn", "--episodes", "0"], "--episodes must be positive"),
     ],
 )
 def test_study_cli_bad_arguments_exit_2(argv, message, capsys):
@@ -295,13 +295,13 @@ def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkey
     monkeypatch.setattr(lipschitz, "N_STATES", 3)
     monkeypatch.setattr(lipschitz, "N_PERTURB", 2)
     monkeypatch.setattr(lipschitz, "EPSILONS", (0.1,))
-    rows = lipschitz.run(out_dir=tmp_path, progress=False)
+    rows = lipschitz.STUDY(jobs=1, out_dir=tmp_path, progress=False)
     assert [r["method"] for r in rows] == ["regression", "flow", "mip"]
     assert all(r["lipschitz_obs"] > 0 for r in rows)
     monkeypatch.setattr(off_manifold, "N_STATES", 3)
     monkeypatch.setattr(off_manifold, "N_PERTURB", 2)
     monkeypatch.setattr(off_manifold.probe, "VALIDATION", ("deterministic", 1, 1000))
-    rows = off_manifold.run(episodes=2, out_dir=tmp_path, progress=False)
+    rows = off_manifold.STUDY(jobs=1, episodes=2, out_dir=tmp_path, progress=False)
     assert len(rows) == 7  # five objectives, flow at three NFEs
     # More neighbours span more: the norm can only shrink as k grows.
     assert all(r["off_manifold_k2"] >= r["off_manifold_k4"] >= r["off_manifold_k8"] for r in rows)
@@ -319,7 +319,7 @@ def test_knn_study_writes_its_results(tmp_path, monkeypatch):
     from minipusht.studies import knn
 
     monkeypatch.setattr(knn.zoo, "HORIZONS", (8,))
-    rows = knn.run(episodes=3, out_dir=tmp_path, progress=False)
+    rows = knn.STUDY(jobs=1, episodes=3, out_dir=tmp_path, progress=False)
     assert [r["method"] for r in rows] == [
         "knn (k=5), all demos",
         "knn (k=5), a third of the demos",
@@ -392,9 +392,8 @@ def test_a_default_study_run_cannot_write_into_the_committed_results(name, monke
     monkeypatch.setattr(common, "out_dir", stop)
     monkeypatch.setattr(zoo, "prepare", no_training)
     monkeypatch.setattr(zoo, "load", no_training)
-    monkeypatch.setattr(studies.get("p1"), "train", no_training)
     with pytest.raises(Resolved) as got:
-        studies.get(name).run()
+        studies.get(name)()
     study, path = got.value.args
     assert study == name
     assert path.resolve() == expected and not path.resolve().is_relative_to(committed)
@@ -581,3 +580,42 @@ def test_bar_and_line_figures_draw_the_95_percent_interval_they_are_given():
     report.bars(ax, ["mip"], one_seed, "score")
     # the std error bars are a collection too: the one-seed axes has one fewer, no band
     assert len(ax.collections) == len(bar_ax.collections) - 1 and ax.get_xlabel() == ""
+
+
+@pytest.mark.parametrize("name", studies.NAMES)
+def test_a_study_command_is_built_from_its_declaration_alone(name):
+    """The command's defaults are the ``Study``'s, ``run`` takes exactly the keywords the
+    declaration gives it (so no option is offered that the study ignores, and none that it
+    takes is missing), ``--episodes`` only where it runs episodes, and ``--scheduler`` only
+    where it trains through the zoo."""
+    import inspect
+
+    from minipusht.__main__ import build_parser
+
+    study = studies.get(name)
+    args = build_parser().parse_args([name])
+    parameters = inspect.signature(study.run).parameters
+    assert set(parameters) == set(study.defaults())
+    assert all(p.default is inspect.Parameter.empty for p in parameters.values())  # declared once
+    assert (tuple(args.seeds), args.jobs) == (study.seeds, study.jobs)
+    assert getattr(args, "episodes", None) == study.episodes
+    assert hasattr(args, "scheduler") == (study.needs is not None)
+    for option in study.options:
+        assert option.value(getattr(args, option.dest)) == option.value(option.default)
+
+
+def test_a_study_refuses_an_option_it_does_not_take():
+    with pytest.raises(TypeError, match="takes no episodes"):
+        studies.get("lipschitz")(episodes=3)
+
+
+def test_a_study_that_only_reads_records_no_run(tmp_path, capsys):
+    """``recipe --table`` prints the committed search as a table and writes nothing."""
+    from minipusht.__main__ import main
+
+    (tmp_path / "recipe_runs.csv").write_bytes(
+        (report.RESULTS_DIR / "recipe_runs.csv").read_bytes()
+    )
+    main(["recipe", "--table", "--out", str(tmp_path)])
+    assert capsys.readouterr().out.startswith("|")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["recipe_runs.csv"]

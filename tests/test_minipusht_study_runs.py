@@ -53,7 +53,7 @@ def read(path) -> list[dict]:
 
 
 def test_variants_pairs_every_policy_with_mip(tiny_zoo, tmp_path):
-    variants.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    variants.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     summary = read(tmp_path / "variants.csv")
     labels = [s["label"] for s in summary]
     assert "straight_flow NFE 9" in labels and "mip_nosup[printed]" in labels
@@ -69,7 +69,7 @@ def test_variants_pairs_every_policy_with_mip(tiny_zoo, tmp_path):
 
 
 def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):
-    loss.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    loss.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     paired = read(tmp_path / "loss_paired.csv")
     norm = [(p["label"], p["baseline"]) for p in paired if p["comparison"] == "L1 - L2"]
     assert set(norm) == {(f"{o} L1", f"{o} L2") for o in zoo.CORE}
@@ -78,7 +78,7 @@ def test_loss_pairs_each_norm_and_each_ordering(tiny_zoo, tmp_path):
 
 
 def test_reduction_trains_each_convention_and_pairs_theirs_with_ours(tiny_zoo, tmp_path):
-    reduction.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    reduction.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     runs = read(tmp_path / "reduction_runs.csv")
     assert {(r["label"], r["seed"]) for r in runs} == {
         (f"mip {r}", s) for r in reduction.REDUCTIONS for s in ("0", "1")
@@ -95,7 +95,7 @@ def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monke
     tiny_entry = zoo.entry
     # 16 channels: group norm needs more than one value per group on a single-action chunk
     monkeypatch.setattr(zoo, "entry", lambda *a, **kw: tiny_entry(*a, **kw, hidden=16))
-    chunk.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    chunk.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     summary = read(tmp_path / "chunk.csv")
     assert {(s["method"], s["horizon"]) for s in summary} == {
         (m, str(h)) for m in zoo.CORE for h in zoo.HORIZONS
@@ -112,7 +112,7 @@ def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monke
 
 
 def test_precision_pairs_with_mip_at_each_threshold(tiny_zoo, tmp_path):
-    precision.run(seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
+    precision.STUDY(jobs=1, seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
     rows = read(tmp_path / "precision_runs.csv")
     assert {r["threshold"] for r in rows} == {str(t) for t in precision.THRESHOLDS}
     paired = read(tmp_path / "precision_paired.csv")
@@ -121,7 +121,7 @@ def test_precision_pairs_with_mip_at_each_threshold(tiny_zoo, tmp_path):
 
 
 def test_quality_pairs_gaps_costs_and_extra_costs(tiny_zoo, tmp_path):
-    quality.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    quality.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     summary = read(tmp_path / "quality.csv")
     paper = {s["label"]: s["paper_tool_hang_success"] for s in summary}
     assert paper["mip deterministic"] == "0.71" and paper["flow noisy"] == "0.49"
@@ -152,7 +152,7 @@ def test_deterministic_trains_on_the_relabelled_data(tiny_zoo, tmp_path, monkeyp
     study must then train the three objectives on that data and pair them per dataset."""
     stand_in = data.collect("deterministic", 2, seed=9, progress=False)
     monkeypatch.setattr(deterministic, "relabel", lambda policy, seed, progress: stand_in)
-    deterministic.run(seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
+    deterministic.STUDY(jobs=1, seeds=(0,), episodes=1, out_dir=tmp_path, progress=False)
     runs = read(tmp_path / "deterministic_runs.csv")
     assert [(r["data"], r["method"]) for r in runs[-3:]] == [("relabelled", o) for o in zoo.CORE]
     assert read(tmp_path / "deterministic_relabel.csv")[0]["demos"] == "2"  # the stand-in's
@@ -173,7 +173,7 @@ def few_validation(monkeypatch):
 def test_mean_action_pairs_each_noise_mode_with_gaussian(tiny_zoo, tmp_path):
     from minipusht.studies import mean_action
 
-    mean_action.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    mean_action.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     summary = read(tmp_path / "mean_action.csv")
     assert [s["noise"] for s in summary] == list(mean_action.NOISE_MODES)
     assert {"score_mean", "success_mean"} <= set(summary[0])
@@ -189,7 +189,7 @@ def test_nfe_rows_every_method_at_its_nfes_and_pairs_with_one_call(
 ):
     from minipusht.studies import nfe
 
-    nfe.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    nfe.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     runs = read(tmp_path / "nfe_runs.csv")
     want = {(m, str(n)) for m, counts in nfe.NFES.items() for n in counts}
     assert {(r["method"], r["nfe"]) for r in runs} == want and len(runs) == 2 * len(want)
@@ -206,7 +206,7 @@ def test_nfe_rows_every_method_at_its_nfes_and_pairs_with_one_call(
 def test_stabilise_pairs_against_rr_and_against_delta_zero(tiny_zoo, few_validation, tmp_path):
     from minipusht.studies import stabilise
 
-    stabilise.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    stabilise.STUDY(jobs=1, seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
     runs = read(tmp_path / "stabilise_runs.csv")
     assert len(runs) == 2 * len(stabilise.TWO_PASS) * len(stabilise.DELTAS)
     paired = read(tmp_path / "stabilise_paired.csv")
@@ -222,10 +222,50 @@ def test_clusters_and_diversity_write_their_tables(tiny_zoo, tmp_path, monkeypat
     monkeypatch.setattr(clusters, "N_CLUSTER_STATES", 2)
     monkeypatch.setattr(clusters, "N_SAMPLES", 16)
     monkeypatch.setattr(clusters, "N_MC", 1)
-    clusters.run(seeds=(0, 1), episodes=1, out_dir=tmp_path, progress=False)
+    clusters.STUDY(jobs=1, seeds=(0, 1), out_dir=tmp_path, progress=False)
     written = {p.name for p in tmp_path.iterdir()}
     assert {"clusters.csv", "clusters_runs.csv", "clusters_paired.csv", "clusters.png"} <= written
-    diversity.run(seeds=(0, 1), episodes=2, out_dir=tmp_path, progress=False)
+    diversity.STUDY(jobs=1, seeds=(0, 1), episodes=2, out_dir=tmp_path, progress=False)
     runs = read(tmp_path / "diversity_runs.csv")
     assert {r["method"] for r in runs} >= {"expert", "regression", "mip", "flow z=0", "flow z=N"}
     assert (tmp_path / "diversity_paired.csv").exists() and (tmp_path / "diversity.png").exists()
+
+
+def test_p1_goes_through_the_zoo_and_the_shared_closed_loop(tiny_zoo, tmp_path, monkeypatch):
+    """P1 on the tiny zoo with chunks of 8: every policy it evaluates is one ``zoo.prepare``
+    trained, every rollout re-plans after half the policy's chunk (4 here, not evaluate's
+    default 8), ``--ship`` goes through ``zoo.ship`` (its size limit), and the files it writes
+    have the columns of the committed ones (``minipusht/results/p1_*.csv``)."""
+    from minipusht import report
+    from minipusht.policies import evaluation
+    from minipusht.studies import common, p1
+
+    tiny_entry = zoo.entry
+    monkeypatch.setattr(zoo, "entry", lambda *a, **kw: tiny_entry(*a, **kw, horizon=8))
+    prepared, shipped, replans = [], [], []
+    real_prepare, real_evaluate = zoo.prepare, evaluation.evaluate
+    monkeypatch.setattr(zoo, "prepare", lambda e, *a: prepared.extend(e) or real_prepare(e, *a))
+    monkeypatch.setattr(zoo, "ship", shipped.extend)
+
+    def evaluate(policy, *args, **kwargs):
+        replans.append((policy.horizon, kwargs["n_action"]))
+        return real_evaluate(policy, *args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "evaluate", evaluate)
+    objectives = ("regression", "flow")
+    rows = p1.STUDY(seeds=(0, 1), episodes=1, objectives=objectives, ship=True, out_dir=tmp_path,
+                    progress=False)  # fmt: skip
+    wanted = p1.entries((0, 1), objectives)
+    assert prepared == wanted and shipped == wanted
+    assert [(r["objective"], r["seed"]) for r in rows] == [
+        (o, s) for o in objectives for s in (0, 1)
+    ]
+    assert replans and set(replans) == {(8, 4)}  # two per policy: closed loop, then filmstrip
+    for name in ("p1_runs.csv", "p1_summary.csv", "p1_paired.csv"):
+        committed = read(report.RESULTS_DIR / name)
+        assert list(read(tmp_path / name)[0]) == list(committed[0]), name
+    paired = common.paired_rows(rows, "regression", "objective")
+    assert [(p["objective"], p["value"]) for p in read(tmp_path / "p1_paired.csv")] == [
+        (p["objective"], p["value"]) for p in paired
+    ]
+    assert {"p1.png", "p1_filmstrip.png", "p1_rollouts.gif"} <= {p.name for p in tmp_path.iterdir()}

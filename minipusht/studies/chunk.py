@@ -21,10 +21,8 @@ from __future__ import annotations
 from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.chunk import TrainConfig
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("P4",)
-SUMMARY = "chunk length 1, 8, 16, 32"
 PAPER = {}  # qualitative: success moves more with the chunk length than with the objective
 
 
@@ -42,7 +40,7 @@ def key(e: zoo.Entry) -> dict:
     return {"method": e.config.objective, "horizon": e.config.horizon}
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("chunk", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
@@ -103,3 +101,13 @@ def paired(rows: list[dict], default: int = 16) -> list[dict]:
             comparison = f"chunk length spread minus objective spread{label}"
             out += [d | {"comparison": comparison} for d in claim]
     return out
+
+
+STUDY = Study(
+    name="chunk",
+    summary="chunk length 1, 8, 16, 32",
+    claims=("P4",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -16,11 +16,8 @@ import torch
 
 from minipusht import MAX_EPISODE_STEPS, report
 from minipusht.policies import Policy, probe, zoo
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("M3",)
-SUMMARY = "flow samples and MC Q at critical states"
 PAPER = {}  # qualitative: one cluster of samples; Q does not separate the clusters
 
 
@@ -92,24 +89,23 @@ def shuffled_q_gap(q: np.ndarray, labels: np.ndarray, seed: int = 0, n: int = 20
 def q_values(
     policy, history: np.ndarray, chunks: np.ndarray, horizon: int, seed: int = 0
 ) -> np.ndarray:
-    """Appendix "Q Function Estimation": execute each chunk's first ``n_action = 8`` actions
+    """Appendix "Q Function Estimation": execute each chunk's first ``common.n_action`` actions
     from the state, continue with the policy to ``horizon`` steps (the rest of the episode),
     ``N_MC`` rollouts each; Q = mean final reward (Push-T's reward is coverage / 0.95, clipped
     to 1; reaching the goal ends a rollout with reward 1)."""
     starts = np.repeat(history[-1][None], len(chunks) * N_MC, 0)
     first = np.repeat(chunks, N_MC, 0)
-    r = evaluate(
+    r = common.rollout(
         FirstChunk(policy, first),
         len(starts),
         seed=seed,
         start_states=starts,
         max_steps=horizon,
-        progress=False,
     )
     return r["final_reward"].reshape(len(chunks), N_MC).mean(1)
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, out_dir, progress):
     """At the ``N_CLUSTER_STATES`` most ambiguous states of each flow policy's training data:
     ``N_SAMPLES`` sampled chunks, their 2-means split (separation = centre distance over the
     mean within-cluster distance, beside a Gaussian of the same covariance) and the Q gap
@@ -221,3 +217,14 @@ def plot_clusters(panels, path) -> None:
         fontsize=9,
     )
     report.save(fig, path, dpi=100)
+
+
+STUDY = Study(
+    name="clusters",
+    summary="flow samples and MC Q at critical states",
+    claims=("M3",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+    episodes=None,
+)

@@ -1,7 +1,7 @@
 """What several studies share: where results go, closed-loop rows over zoo entries, and the
 two plots of success and score (bars per label, lines over the chunk length).
 
-Every policy is evaluated on the P1 evaluation states (``evaluate(policy, episodes, seed=0)``);
+Every policy is evaluated on the P1 evaluation states (``rollout(policy, episodes)``);
 success rates carry the std over seeds, or with one seed the binomial standard error over
 episodes (``report.mean_std``). Chunked policies execute half their chunk before re-planning
 (8 of 16, Diffusion Policy's ratio; 1 of 1).
@@ -13,7 +13,6 @@ from pathlib import Path
 
 from minipusht import report
 from minipusht.policies import Policy, training, zoo
-from minipusht.policies.evaluation import evaluate
 from toyexp import cluster
 
 
@@ -23,15 +22,25 @@ def out_dir(name: str, out: str | Path | None = None) -> Path:
     return Path(out) if out is not None else report.OUTPUTS_DIR / name
 
 
-def n_action(horizon: int) -> int:
-    return max(1, horizon // 2)
+def n_action(policy: Policy) -> int:
+    """The actions ``policy`` executes per chunk before re-planning: half its chunk (its
+    config's ``horizon``), at least one. The one place every study's rollouts take it from."""
+    return max(1, policy.horizon // 2)
+
+
+def rollout(policy: Policy, episodes: int, **kwargs) -> dict:
+    """``evaluation.evaluate`` (looked up per call, so that tests can patch it) re-planning
+    every ``n_action(policy)`` steps; on the P1 evaluation states (``seed=0``) without a
+    progress bar unless ``kwargs`` say otherwise."""
+    from minipusht.policies import evaluation
+
+    kwargs = {"seed": 0, "progress": False} | kwargs
+    return evaluation.evaluate(policy, episodes, n_action=n_action(policy), **kwargs)
 
 
 def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
     """Success (with its binomial s.e.) and mean max score over the P1 evaluation states."""
-    r = evaluate(policy, episodes, seed=0, n_action=n_action(policy.horizon), progress=False,
-                 **kwargs)  # fmt: skip
-    return report.outcome(r, episodes)
+    return report.outcome(rollout(policy, episodes, **kwargs), episodes)
 
 
 def _evaluate_entry(task) -> list[dict]:

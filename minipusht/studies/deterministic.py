@@ -23,12 +23,8 @@ import numpy as np
 from minipusht import data, report
 from minipusht.env import coverage_of_pose
 from minipusht.policies import zoo
-from minipusht.policies.evaluation import evaluate
 from minipusht.policies.training import CACHE_DIR
-from minipusht.studies import common
-
-CLAIMS = ("M2",)
-SUMMARY = "z = 0 relabelling; data styles"
+from minipusht.studies import Study, common
 
 
 def needs(seed: int) -> list[zoo.Entry]:
@@ -59,7 +55,7 @@ def relabel(
     ``attempts`` fresh initial states (reset seeds of a stream of their own) and keep the first
     ``demos`` successes as demonstrations; ``None`` when fewer succeed."""
     seeds = [data.stream_seed(DET_STREAM, seed, i) for i in range(attempts)]
-    r = evaluate(
+    r = common.rollout(
         policy, attempts, reset_seeds=seeds, noise="zero", trajectories=True, progress=progress
     )
     keep = np.flatnonzero(r["successes"])[:demos]
@@ -107,7 +103,7 @@ def key(e: zoo.Entry) -> dict:
     return {"data": which, "method": e.config.objective, "label": f"{e.config.objective} {which}"}
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("deterministic", out_dir)
     experts = [e for s in seeds for e in needs(s) if e.dataset != zoo.DEFAULT_DATA]
     zoo.prepare([e for s in seeds for e in needs(s)], jobs, progress)
@@ -139,3 +135,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         "paper, task not named: original and relabelled data",
     )  # fmt: skip
     return rows
+
+
+STUDY = Study(
+    name="deterministic",
+    summary="z = 0 relabelling; data styles",
+    claims=("M2",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -18,11 +18,8 @@ import numpy as np
 from minipusht import ENV_ID, data, report
 from minipusht.expert import Expert, run_episode
 from minipusht.policies import zoo
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("D1",)
-SUMMARY = "which way rollouts go around the T"
 PAPER = {}  # qualitative (Kitchen task-completion orders): deterministic ~ stochastic
 
 
@@ -59,7 +56,7 @@ def expert_trajectories(style: str, reset_seeds: list[int]) -> list[np.ndarray]:
     return out
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     """Route histograms over the same ``episodes`` initial states: the multimodal expert, and
     regression, MIP, flow at z = 0 and flow with z ~ N(0, I) trained on its 200 demos."""
     out_dir = common.out_dir("diversity", out_dir)
@@ -71,9 +68,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
         modes = ("zero", "gaussian") if e.config.objective == "flow" else (None,)
         for noise in modes:
             name = e.config.objective + (f" z={'0' if noise == 'zero' else 'N'}" if noise else "")
-            r = evaluate(
-                zoo.load(e), episodes, seed=0, noise=noise, trajectories=True, progress=False
-            )
+            r = common.rollout(zoo.load(e), episodes, noise=noise, trajectories=True)
             runs[(name, e.seed)] = r["states"]
     rows = []
     for (name, seed), trajectories in runs.items():
@@ -120,3 +115,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     ax.legend(fontsize=7)
     report.save(fig, out_dir / "diversity.png")
     return rows
+
+
+STUDY = Study(
+    name="diversity",
+    summary="which way rollouts go around the T",
+    claims=("D1",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -20,11 +20,9 @@ from minipusht import data, report
 from minipusht.policies import probe, zoo
 from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
 from minipusht.policies.training import DEFAULT_DATA
-from minipusht.studies import common
+from minipusht.studies import Study, common
 from toyexp.records import read_csv
 
-CLAIMS = ("P3",)
-SUMMARY = "VINN-style nearest-neighbour policy"
 PAPER = {1: 0.00, 8: 0.04, 16: 0.12, 32: 0.02}  # Tool-Hang success by chunk length
 SUBSETS = 3  # seed s uses demonstrations s, s + 3, s + 6, ...
 LOOKUP = "knn (k=5), all demos"
@@ -34,7 +32,7 @@ def needs(seed: int) -> list[zoo.Entry]:
     return []  # no training: the demonstrations are the policy
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     """No training: the policy is the shipped demonstrations (all of them, and the disjoint
     third ``seed::SUBSETS`` for each of ``seeds``)."""
     out_dir = common.out_dir("knn", out_dir)
@@ -80,3 +78,13 @@ def versus_learned(rows: list[dict], chunk_runs) -> list[dict]:
             diffs = report.paired_differences(mine, LOOKUP, value, by="label")
             out += [d | {"horizon": horizon} for d in diffs]
     return out
+
+
+STUDY = Study(
+    name="knn",
+    summary="VINN-style nearest-neighbour policy",
+    claims=("P3",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -33,10 +33,8 @@ import torch
 
 from minipusht import report
 from minipusht.policies import probe, zoo
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("E3",)
-SUMMARY = "policy Lipschitz constants at critical states"
 N_STATES, N_PERTURB, EPS = 100, 64, 0.1
 EPSILONS = (0.03, 0.1, 0.3)  # the printed ratio depends on the scale; EPS is the headline
 METHODS = zoo.CORE
@@ -90,14 +88,8 @@ def measure(policy, demos: probe.Demos, probes: dict, seed: int = 0) -> dict[str
     }
 
 
-def run(
-    seeds=(0,),
-    jobs: int = 1,
-    episodes: int | None = None,
-    out_dir=None,
-    progress: bool = True,
-) -> list:
-    """Every figure per (method, seed, eps); ``episodes`` is unused (no closed loop here)."""
+def run(*, seeds, jobs, out_dir, progress) -> list:
+    """Every figure per (method, seed, eps) (no closed loop here: the study takes no episodes)."""
     out_dir = common.out_dir("lipschitz", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
@@ -170,3 +162,14 @@ def plot(rows, summary, ambiguity: float, path) -> None:
         fontsize=9,
     )
     report.save(fig, path)
+
+
+STUDY = Study(
+    name="lipschitz",
+    summary="policy Lipschitz constants at critical states",
+    claims=("E3",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+    episodes=None,
+)

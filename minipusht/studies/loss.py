@@ -12,10 +12,8 @@ from __future__ import annotations
 
 from minipusht import report
 from minipusht.policies import zoo
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("C4",)
-SUMMARY = "L1 vs L2"
 # Qualitative in the main text (L1 helps regression on most architecture/task pairs; the
 # ordering holds under both norms). The one pair the claim quotes is its exception: Chi's U-Net
 # on Tool-Hang, regression success averaged over the last 5 checkpoints, L1 0.55 vs L2 0.59.
@@ -31,7 +29,7 @@ def key(e: zoo.Entry) -> dict:
     return {"label": f"{c.objective} {c.loss.upper()}", "objective": c.objective, "loss": c.loss}
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("loss", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
@@ -49,3 +47,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     common.outcome_bars(summary, rows, "label", out_dir / "loss.png", "L1 vs L2 training loss",
                         PAPER, "paper, Tool-Hang U-Net regression (its exception)")  # fmt: skip
     return rows
+
+
+STUDY = Study(
+    name="loss",
+    summary="L1 vs L2",
+    claims=("C4",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -12,11 +12,8 @@ from __future__ import annotations
 
 from minipusht import report
 from minipusht.policies import zoo
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("M1",)
-SUMMARY = "flow at z = 0, z ~ N, mean over 64 z"
 NOISE_MODES = ("zero", "gaussian", "mean")
 # Push-T, Table B. The paper calls these success rates; on Push-T its evaluation code reports the
 # mean max reward, our score, so they are drawn and tabled beside our score.
@@ -27,7 +24,7 @@ def needs(seed: int) -> list[zoo.Entry]:
     return [zoo.entry("flow", seed)]
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     """Closed-loop success and score of the flow policy per noise mode (9 Euler steps)."""
     out_dir = common.out_dir("mean_action", out_dir)
     entries = [e for s in seeds for e in needs(s)]
@@ -36,7 +33,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     for e in entries:
         policy = zoo.load(e)
         for noise in NOISE_MODES:
-            r = evaluate(policy, episodes, seed=0, noise=noise, progress=False)
+            r = common.rollout(policy, episodes, noise=noise)
             rows.append(
                 {
                     "noise": noise,
@@ -62,3 +59,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     axes[0].set_ylim(0, 1.05)
     report.save(fig, out_dir / "mean_action.png")
     return rows
+
+
+STUDY = Study(
+    name="mean_action",
+    summary="flow at z = 0, z ~ N, mean over 64 z",
+    claims=("M1",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -25,11 +25,7 @@ import torch
 from minipusht import report
 from minipusht.env import draw_scene
 from minipusht.policies import probe, zoo
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
-
-CLAIMS = ("C2", "A2", "P2")
-SUMMARY = "function evaluations"
+from minipusht.studies import Study, common
 
 NFES = {
     "regression": (1,),
@@ -60,7 +56,7 @@ def waypoints_inside_t(policy, demos: probe.Demos, nfe=None, seed: int = 0) -> f
     return float(probe.inside_t(demos.steps["histories"][:, -1], chunks).mean())
 
 
-def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=True) -> list[dict]:
+def run(*, seeds, jobs, episodes, out_dir, progress) -> list[dict]:
     out_dir = common.out_dir("nfe", out_dir)
     entries = [e for s in seeds for e in needs(s) + [zoo.entry("regression", s)]]
     zoo.prepare(entries, jobs, progress)
@@ -70,7 +66,7 @@ def run(seeds=(0,), jobs: int = 1, episodes: int = 100, out_dir=None, progress=T
     for e in entries:
         policy = zoo.load(e)
         for nfe in NFES[e.config.objective]:
-            result = evaluate(policy, episodes, seed=0, nfe=nfe, progress=False)
+            result = common.rollout(policy, episodes, nfe=nfe)
             rows.append(
                 {
                     "method": e.config.objective,
@@ -171,3 +167,13 @@ def plot_chunks(policy, val: probe.Demos, path, n_samples: int = 16, seed: int =
                 ax.set_title(f"flow, NFE {nfe}", fontsize=9)
     fig.suptitle(f"{n_samples} sampled chunks (red) and the expert's (black)", fontsize=9)
     report.save(fig, path, dpi=90)
+
+
+STUDY = Study(
+    name="nfe",
+    summary="function evaluations",
+    claims=("C2", "A2", "P2"),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -19,11 +19,8 @@ import torch
 
 from minipusht import report
 from minipusht.policies import probe, zoo
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("A1", "A2")
-SUMMARY = "off-manifold norm, validation MSE"
 N_STATES, N_PERTURB, EPS = 100, 8, 0.1
 K_NEIGHBOURS, K_HEADLINE = (2, 4, 8), 4
 NFES = {"flow": (1, 3, 9)}
@@ -40,7 +37,7 @@ def needs(seed: int) -> list[zoo.Entry]:
     return [zoo.entry(o, seed) for o in zoo.P1_OBJECTIVES]
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("off_manifold", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
@@ -61,7 +58,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
                 norm = probe.off_manifold_norm(pred, demos.chunks[neighbours[:, :k]])
                 row[f"off_manifold_k{k}"] = round(float(norm.mean()), 4)
             row["validation_mse"] = round(probe.validation_mse(policy, val, nfe=nfe), 4)
-            r = evaluate(policy, episodes, seed=0, nfe=nfe, progress=False)
+            r = common.rollout(policy, episodes, nfe=nfe)
             row |= report.outcome(r, episodes)
             rows.append(row)
             print(row, flush=True)
@@ -118,3 +115,13 @@ def plot_off_manifold(summary, path) -> None:
     axes[2].set_title("score against off-manifold norm", fontsize=9)
     axes[3].set_title("score against validation MSE", fontsize=9)
     report.save(fig, path)
+
+
+STUDY = Study(
+    name="off_manifold",
+    summary="off-manifold norm, validation MSE",
+    claims=("A1", "A2"),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -12,8 +12,10 @@ defaults. Writes to ``--out`` (``outputs/minipusht/p1`` unless told):
 ``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
 ``p1_paired.csv`` (each objective minus regression, paired by seed, with its 95% t interval),
 ``p1.png`` (bar chart), ``p1_filmstrip.png`` and ``p1_rollouts.gif`` (the first evaluation
-episode of each objective's seed-0 policy). ``--ship`` copies every checkpoint (float16) into
-``minipusht/checkpoints/`` so that ``minipusht.load_policy(objective, seed)`` finds it.
+episode of each objective's seed-0 policy). The policies are zoo entries (``entries``): trained
+by ``zoo.prepare`` and evaluated by ``common.evaluate_entries`` like every other study's.
+``--ship`` copies every checkpoint (float16) into ``minipusht/checkpoints/`` (``zoo.ship``,
+within its size limit) so that ``minipusht.load_policy(objective, seed)`` finds it.
 
 The paper's number for Push-T is the mean over episodes of the episode's maximum reward
 ``clip(coverage / 0.95, 0, 1)`` (its evaluation code calls it success): our ``score``. Our
@@ -27,23 +29,12 @@ from pathlib import Path
 
 from minipusht import report
 from minipusht.policies import zoo
-from minipusht.policies.chunk import TrainConfig
-from minipusht.policies.evaluation import evaluate
 from minipusht.policies.render import filmstrip, rollout_gif
-from minipusht.policies.training import DEFAULT_DATA, SHIPPED_DIR, train
-from minipusht.report import mean_std, paired_differences, write_csv
-from minipusht.studies import common
-from toyexp import files, sweep
+from minipusht.policies.training import DEFAULT_DATA, find_checkpoint
+from minipusht.report import mean_std, write_csv
+from minipusht.studies import Option, Study, common
 from toyexp.cli import count
 
-CLAIMS = ("P1",)
-SUMMARY = "regression, flow, MIP, straight flow, residual regression x 3 seeds"
-DESCRIPTION = (
-    "Train (or load) and evaluate the five objectives over three seeds; write CSV, bar chart, "
-    "filmstrip and GIF to --out (default outputs/minipusht/p1; the committed results: --out "
-    "minipusht/results)."
-)
-SEEDS, JOBS = (0, 1, 2), 1  # the command's defaults
 OBJECTIVES = zoo.P1_OBJECTIVES
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
@@ -57,122 +48,61 @@ PAPER_RANGES = {
 PAPER = {k: " / ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in v) for k, v in PAPER_RANGES.items()}
 
 
+def entries(
+    seeds, objectives=OBJECTIVES, data: str = DEFAULT_DATA, steps: int | None = None
+) -> list[zoo.Entry]:
+    """The zoo entries of ``objectives`` x ``seeds`` (objective-major), trained on ``data``
+    for ``steps`` (the ``TrainConfig`` default when None)."""
+    changes = {} if steps is None else {"steps": steps}
+    return [zoo.entry(o, s, data, **changes) for o in objectives for s in seeds]
+
+
 def needs(seed: int) -> list[zoo.Entry]:
-    return [zoo.entry(o, seed) for o in OBJECTIVES]
+    return entries((seed,))
 
 
-def add_arguments(parser) -> None:
-    """The options beyond every study's."""
-    parser.add_argument("--data", default=DEFAULT_DATA)
-    parser.add_argument("--steps", type=count(1), default=None, help="override TrainConfig.steps")
-    parser.add_argument(
-        "--objectives",
-        nargs="+",
-        choices=OBJECTIVES,
-        default=list(OBJECTIVES),
-        help="a subset of the five (regression first: the paired baseline)",
-    )
-    parser.add_argument(
-        "--ship",
-        action="store_true",
-        help="copy every checkpoint (float16) to minipusht/checkpoints/",
-    )
+def key(e: zoo.Entry) -> dict:
+    return {"objective": e.config.objective}
 
 
-def cli(args) -> None:
-    run(
-        seeds=tuple(args.seeds),
-        episodes=args.episodes,
-        dataset=args.data,
-        steps=args.steps,
-        objectives=tuple(args.objectives),
-        ship=args.ship,
-        jobs=args.jobs,
-        progress=not args.quiet,
-        out_dir=args.out,
-    )
+def evals(e: zoo.Entry) -> list[tuple[dict, dict]]:
+    """One evaluation, flow at ``NFE`` Euler steps (its default, recorded in the rows)."""
+    nfe = NFE.get(e.config.objective)
+    return [({"nfe": "" if nfe is None else nfe}, {"nfe": nfe})]
 
 
-def _config(objective: str, steps: int | None) -> TrainConfig:
-    """The default ``TrainConfig`` of ``objective``, with ``steps`` overridden when given."""
-    return TrainConfig(objective=objective, **({} if steps is None else {"steps": steps}))
+def _trained(e: zoo.Entry) -> dict:
+    """The training columns of ``e``'s row: its recorded training seconds and checkpoint."""
+    path = find_checkpoint(e.config, zoo.dataset_sha256(e.dataset), e.seed)
+    return {"train_seconds": round(zoo.train_seconds(e), 1), "checkpoint": path.name}
 
 
-def _one(task: tuple) -> dict:
-    """Train (or load) and evaluate one (objective, seed); a top-level function for workers."""
-    objective, seed, episodes, dataset, steps, progress = task
-    policy, meta = train(_config(objective, steps), dataset, seed, progress=progress)
-    result = evaluate(policy, episodes, seed=0, nfe=NFE.get(objective), progress=progress)
-    return {
-        "objective": objective,
-        "seed": seed,
-        "success": result["success"],
-        "score": round(result["score"], 4),
-        "episodes": episodes,
-        "mean_steps": float(result["steps"].mean()),
-        "nfe": NFE.get(objective, ""),
-        "train_seconds": round(float(meta["train_seconds"]), 1),
-        "eval_seconds": round(result["seconds"], 1),
-        "checkpoint": meta["path"],
-    }
+def run(*, seeds, jobs, episodes, out_dir, progress, data, steps, objectives, ship) -> list[dict]:
+    """Train (through the zoo) and evaluate every (objective, seed); write the CSVs and
+    figures; return the rows.
 
-
-def run(
-    seeds=(0, 1, 2),
-    episodes: int = 100,
-    dataset: str = DEFAULT_DATA,
-    steps: int | None = None,
-    out_dir: Path | None = None,
-    ship: bool = False,
-    jobs: int = 1,
-    progress: bool = True,
-    objectives: tuple[str, ...] = OBJECTIVES,
-) -> list[dict]:
-    """Train/evaluate every (objective, seed); write the CSVs and figures; return the rows.
-
-    ``jobs > 1`` runs that many (objective, seed) pairs at once in worker processes with one
+    ``jobs > 1`` trains and evaluates that many policies at once in worker processes with one
     torch thread each (training times in the CSV are then per process, on a shared CPU).
-    """
+    ``ship`` copies the checkpoints into the shipped folder (``zoo.ship``, within its size
+    limit)."""
     out_dir = common.out_dir("p1", out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    tasks = [
-        (objective, seed, episodes, dataset, steps, progress and jobs == 1)
-        for objective in objectives
-        for seed in seeds
-    ]
-    rows = []
-    for row in sweep.run(_one, tasks, jobs):
-        rows.append(row)
-        _report(row)
-    for row in rows:
-        path = Path(row["checkpoint"])
-        if ship and path.parent != SHIPPED_DIR:
-            files.write_bytes(SHIPPED_DIR / path.name, path.read_bytes())
-        row["checkpoint"] = path.name
-    # Rollouts for the figures: the seed-0 policy of each objective from the first initial state.
+    todo = entries(seeds, objectives, data, steps)
+    rows = common.evaluate_entries(todo, jobs, episodes, progress, key, evals)
+    rows = [r | _trained(e) for r, e in zip(rows, todo, strict=True)]
+    if ship:
+        zoo.ship(todo)
+    # Rollouts for the figures: the first seed's policy of each objective, first initial state.
     films = {}
-    for objective in objectives:
-        policy, _ = train(_config(objective, steps), dataset, seeds[0], progress=False)
-        result = evaluate(
-            policy,
-            1,
-            seed=0,
-            nfe=NFE.get(objective),
-            record=1,
-            record_every=FRAME_EVERY,
-            progress=False,
-        )
-        films[objective] = result["frames"][0]
+    for e in entries(seeds[:1], objectives, data, steps):
+        result = common.rollout(zoo.load(e), 1, nfe=NFE.get(e.config.objective), record=1,
+                                record_every=FRAME_EVERY)  # fmt: skip
+        films[e.config.objective] = result["frames"][0]
     summary = summarise(rows)
-    paired = [
-        row
-        for value in ("score", "success")
-        for row in paired_differences(rows, "regression", value=value)
-    ]
+    out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "p1_runs.csv", rows)
     write_csv(out_dir / "p1_summary.csv", summary)
-    write_csv(out_dir / "p1_paired.csv", paired)
+    paired = common.write_paired(rows, "regression", "objective", out_dir / "p1_paired.csv")
     plot_bars(summary, rows, out_dir / "p1.png")
     filmstrip(films, out_dir / "p1_filmstrip.png", every=FRAME_EVERY)
     rollout_gif(films, out_dir / "p1_rollouts.gif")
@@ -191,15 +121,6 @@ def run(
     return rows
 
 
-def _report(row: dict) -> None:
-    print(
-        f"{row['objective']:20s} seed {row['seed']}: score {row['score']:.3f} "
-        f"success {row['success']:.2f} (train {row['train_seconds']:.0f} s, "
-        f"eval {row['eval_seconds']:.0f} s)",
-        flush=True,
-    )
-
-
 INTERVALS = ("score_ci_low", "score_ci_high", "success_ci_low", "success_ci_high")
 
 
@@ -211,7 +132,7 @@ def summarise(rows: list[dict]) -> list[dict]:
     for s in mean_std(rows, ("objective",), ("success", "score", "train_seconds")):
         out.append({
             "objective": s["objective"],
-            "seeds": s["n"],
+            "n": s["n"],
             **{k: s[k] for k in ("success_mean", "success_std", "score_mean", "score_std")},
             **{k: s[k] for k in INTERVALS if k in s},
             "train_seconds_mean": round(s["train_seconds_mean"], 1),
@@ -224,13 +145,12 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
     """Score and success per objective (``report.bars``: mean ± std over seeds, the 95% interval,
     one dot per seed), with the paper's Push-T score ranges beside the score bars."""
     names = [r["objective"] for r in summary]
-    by_n = [{**r, "n": r["seeds"]} for r in summary]  # report.bars counts seeds as "n"
     fig, axes = report.figure(1, 2, figsize=(10, 3.6), sharey=True)
     for ax, key, title in (
         (axes[0], "score", "score (the paper's metric: mean max reward)"),
         (axes[1], "success", "success (coverage > 0.95)"),
     ):
-        report.bars(ax, names, by_n, key, rows, "objective", width=0.55)
+        report.bars(ax, names, summary, key, rows, "objective", width=0.55)
         if key == "score":  # the paper's ranges, same task and metric: best, last-5 average
             for i, name in enumerate(names):
                 for k, (lo, hi) in enumerate(PAPER_RANGES.get(name, ())):
@@ -244,3 +164,34 @@ def plot_bars(summary: list[dict], rows: list[dict], path: Path) -> None:
         ax.set_ylim(0, 1.05)
         ax.set_title(f"Push-T, {title}\nbars: mean over seeds, dots: seeds", fontsize=9)
     report.save(fig, path)
+
+
+STUDY = Study(
+    name="p1",
+    summary="regression, flow, MIP, straight flow, residual regression x 3 seeds",
+    claims=("P1",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+    description=(
+        "Train (or load) and evaluate the five objectives over three seeds; write CSV, bar "
+        "chart, filmstrip and GIF to --out (default outputs/minipusht/p1; the committed "
+        "results: --out minipusht/results)."
+    ),
+    seeds=(0, 1, 2),
+    jobs=1,
+    options=(
+        Option("data", DEFAULT_DATA),
+        Option("steps", None, "override TrainConfig.steps", type=count(1)),
+        Option(
+            "objectives",
+            OBJECTIVES,
+            "a subset of the five (regression first: the paired baseline)",
+            choices=OBJECTIVES,
+            nargs="+",
+        ),  # fmt: skip
+        Option(
+            "ship", help="copy every checkpoint (float16) to minipusht/checkpoints/", flag=True
+        ),  # fmt: skip
+    ),
+)

@@ -15,10 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from minipusht import report
-from minipusht.studies import common, variants
+from minipusht.studies import Study, common, variants
 
-CLAIMS = ("C1", "C2")
-SUMMARY = "the variants at a high-precision success threshold"
 PAPER = variants.PAPER  # Tool-Hang success, the paper's precise task
 THRESHOLDS = (0.95, 0.98)
 needs = variants.needs
@@ -29,7 +27,7 @@ def evals(e) -> list[tuple[dict, dict]]:
     return [({"threshold": t}, {"env_kwargs": {"success_threshold": t}}) for t in THRESHOLDS]
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     """The variants' policies on Push-T with a stricter success threshold (the episode runs on
     until coverage exceeds it; the standard task is unchanged at 0.95)."""
     out_dir = common.out_dir("precision", out_dir)
@@ -76,3 +74,13 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
         report.paper_marks(axes[1], marks, "paper (Tool-Hang success)")
     axes[1].legend(fontsize=7)
     report.save(fig, path)
+
+
+STUDY = Study(
+    name="precision",
+    summary="the variants at a high-precision success threshold",
+    claims=("C1", "C2"),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -13,10 +13,8 @@ from __future__ import annotations
 
 from minipusht import report
 from minipusht.policies import zoo
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("P5",)
-SUMMARY = "dataset quality (four expert styles)"
 # The paper's appendix table, Tool-Hang success averaged over three architectures, (good data,
 # worst data). Our deterministic expert is the good data; the noisy and delayed experts are our
 # degraded ones (the multimodal expert is another style, not a worse one).
@@ -39,7 +37,7 @@ def key(e: zoo.Entry) -> dict:
             "style": style}  # fmt: skip
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("quality", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
@@ -79,3 +77,13 @@ def paired(rows: list[dict]) -> list[dict]:
             out += [d | {"comparison": "cost minus regression's", "style": style, "of": value}
                     for d in more]  # fmt: skip
     return out
+
+
+STUDY = Study(
+    name="quality",
+    summary="dataset quality (four expert styles)",
+    claims=("P5",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

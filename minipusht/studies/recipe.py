@@ -27,17 +27,8 @@ from pathlib import Path
 from minipusht import report
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import flop_per_step
-from minipusht.studies import common
+from minipusht.studies import Option, Study, common
 from toyexp import records, sweep
-
-CLAIMS = ()  # not a claim: the recipe every other study's policies are trained with
-SUMMARY = "the training-recipe search: score against training time, one knob at a time"
-DESCRIPTION = (
-    "Train every (knob, setting, objective) of the recipe search that is not yet in "
-    "OUT/recipe_runs.csv, with a learning curve of closed-loop score; write recipe_runs.csv, "
-    "recipe.csv and recipe.png to --out (default outputs/minipusht/recipe; the committed search "
-    "is minipusht/results)."
-)
 
 # The TrainConfig default before this search (the default now is the search's outcome).
 BASE = TrainConfig(arch="mlp", obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,
@@ -183,9 +174,7 @@ def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,), settings=None) -> list[d
 
 
 def _score(policy, nfe=None) -> dict:
-    from minipusht.policies.evaluation import evaluate  # looked up per call (tests patch it)
-
-    r = evaluate(policy, EPISODES, seed=0, nfe=nfe, progress=False)
+    r = common.rollout(policy, EPISODES, nfe=nfe)
     return {
         "score": round(r["score"], 4),
         "success": round(r["success"], 4),
@@ -228,7 +217,8 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
         return measured
 
     policy, meta = train(
-        run["config"], dataset_path(run["dataset"]), run["seed"], progress=False, retrain=True,
+        run["config"], dataset_path(run["dataset"]), run["seed"], progress=run["progress"],
+        retrain=True,
         curve=curve, curve_points=run["points"],
     )  # fmt: skip
     last = meta["curve"][-1]
@@ -242,43 +232,27 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
     return head | last, rows
 
 
-SEEDS, JOBS = (0,), 2  # the command's defaults
-
-
-def add_arguments(parser) -> None:
-    """The options beyond every study's (``--out``, ``--seeds``, ``--jobs``, ``--quiet``)."""
-    parser.add_argument("--knobs", nargs="+", choices=list(KNOBS), default=None)
-    parser.add_argument("--settings", nargs="+", default=None, help="only these settings' labels")
-    parser.add_argument("--objectives", nargs="+", choices=OBJECTIVES, default=OBJECTIVES)
-    parser.add_argument(
-        "--table", action="store_true", help="only print OUT's results as a markdown table"
-    )
-
-
-def cli(args) -> bool:
-    """Run the search, or with ``--table`` print the results; False when nothing ran."""
-    if args.table:
-        path = common.out_dir("recipe", args.out) / "recipe_runs.csv"
-        if not path.exists():
-            raise FileNotFoundError(f"no recipe results at {path}")
-        from minipusht.studies.recipe_figures import table
-
-        print(table(report.read_csv(path)))
-        return False
-    run(args.knobs, tuple(args.objectives), tuple(args.seeds), args.jobs, args.out, args.settings)
-    return True
-
-
-def run(
-    knobs=None, objectives=OBJECTIVES, seeds=(0,), jobs=1, out_dir=None, settings=None
-) -> list[dict]:
+def run(*, knobs, objectives, seeds, jobs, out_dir, settings, table, progress) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
-    hold to its last step yet."""
+    hold to its last step yet; with ``table`` only print those results as a markdown table.
+    ``progress``: a training progress bar per run when one job trains at a time."""
     out_dir = common.out_dir("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
+    if table:
+        if not path.exists():
+            raise FileNotFoundError(f"no recipe results at {path}")
+        from minipusht.studies.recipe_figures import table as markdown
+
+        print(markdown(report.read_csv(path)))
+        return []
     rows = report.read_csv(path) if path.exists() else []
     todo = [
-        r | {"csv": path, "points": CURVE_POINTS_OF.get(r["knob"], CURVE_POINTS)}
+        r
+        | {
+            "csv": path,
+            "points": CURVE_POINTS_OF.get(r["knob"], CURVE_POINTS),
+            "progress": progress and jobs == 1,
+        }
         for r in runs(knobs, objectives, seeds, settings)
         if not _complete(rows, r)
     ]
@@ -311,3 +285,25 @@ def _append(path: Path, new: list[dict]) -> list[dict]:
     """Add ``new`` rows to the CSV at ``path`` under its lock (several ``recipe`` processes may
     share one results folder) and return all its rows."""
     return records.rewrite_csv(path, lambda rows: rows + new)
+
+
+STUDY = Study(
+    name="recipe",
+    summary="the training-recipe search: score against training time, one knob at a time",
+    description=(
+        "Train every (knob, setting, objective) of the recipe search that is not yet in "
+        "OUT/recipe_runs.csv, with a learning curve of closed-loop score; write recipe_runs.csv, "
+        "recipe.csv and recipe.png to --out (default outputs/minipusht/recipe; the committed "
+        "search is minipusht/results)."
+    ),
+    run=run,
+    episodes=None,  # every curve point is scored on EPISODES episodes
+    options=(
+        Option("knobs", None, choices=list(KNOBS), nargs="+"),
+        Option("settings", None, "only these settings' labels", nargs="+"),
+        Option("objectives", OBJECTIVES, choices=OBJECTIVES, nargs="+"),
+        Option(
+            "table", help="only print OUT's results as a markdown table", flag=True, only_reads=True
+        ),
+    ),
+)

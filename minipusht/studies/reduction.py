@@ -18,10 +18,8 @@ measures whether they do, for MIP (the paper's method), on the P1 evaluation sta
 from __future__ import annotations
 
 from minipusht.policies import zoo
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ()
-SUMMARY = "our loss reduction vs the authors' (not a claim)"
 PAPER: dict = {}
 OBJECTIVES = ("mip",)
 REDUCTIONS = ("sum", "horizon_mean")
@@ -37,7 +35,7 @@ def key(e: zoo.Entry) -> dict:
     return {"label": label, "objective": c.objective, "loss_reduction": c.loss_reduction}
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("reduction", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key)
@@ -47,3 +45,13 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
                         comparison="horizon_mean - sum")  # fmt: skip
     common.outcome_bars(summary, rows, "label", out_dir / "reduction.png", "Loss reduction")
     return rows
+
+
+STUDY = Study(
+    name="reduction",
+    summary="our loss reduction vs the authors' (not a claim)",
+    claims=(),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -18,10 +18,8 @@ from __future__ import annotations
 from minipusht import report
 from minipusht.policies import zoo
 from minipusht.policies.training import train
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("S1",)
-SUMMARY = "MIP against CTM, LMD and MeanFlow at 2 network calls"
 OBJECTIVES = ("mip", "ctm", "lmd", "meanflow", "flow")
 # The paper's table, Tool-Hang (state-based; Chi's U-Net, the architecture nearest ours; MIP's
 # and flow's row of the same network): success, best / average over the last 5 checkpoints of
@@ -52,7 +50,7 @@ def key(e: zoo.Entry) -> dict:
     }
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("shortcuts", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, key, evals)
@@ -95,3 +93,13 @@ def figure(summary: list[dict], rows: list[dict], path) -> None:
     report.paper_marks(axes[1], marks, "paper (Tool-Hang, average of last 5)")
     axes[1].legend(fontsize=7, loc="upper center")
     report.save(fig, path)
+
+
+STUDY = Study(
+    name="shortcuts",
+    summary="MIP against CTM, LMD and MeanFlow at 2 network calls",
+    claims=("S1",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

@@ -20,11 +20,8 @@ import torch
 from minipusht import report
 from minipusht.policies import probe, zoo
 from minipusht.policies.chunk import ChunkPolicy
-from minipusht.policies.evaluation import evaluate
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("A4",)
-SUMMARY = "perturbed first pass, RR vs MIP vs TSD"
 PAPER = {}  # qualitative: RR's second pass is brittle to first-pass errors, MIP's corrects them
 
 DELTAS = (0.0, 0.05, 0.1, 0.2, 0.5, 1.0)
@@ -78,7 +75,7 @@ class PerturbedFirstPass:
         return self.policy.decode_chunks(second, history)
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("stabilise", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)  # outside no_grad: what is missing trains here
@@ -148,7 +145,7 @@ def _measure(entries, episodes) -> list[dict]:
             err_out = np.mean(
                 (val.encode_chunks(policy.decode_chunks(second, histories)) - val.chunks) ** 2
             )
-            r = evaluate(PerturbedFirstPass(policy, delta), episodes, seed=0, progress=False)
+            r = common.rollout(PerturbedFirstPass(policy, delta), episodes)
             rows.append(
                 {
                     "method": e.config.objective,
@@ -183,3 +180,13 @@ def paired(rows: list[dict]) -> list[dict]:
             )
             out += [d | {"method": method, "comparison": "minus delta 0"} for d in diffs]
     return out
+
+
+STUDY = Study(
+    name="stabilise",
+    summary="perturbed first pass, RR vs MIP vs TSD",
+    claims=("A4",),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)

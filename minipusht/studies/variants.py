@@ -14,10 +14,8 @@ from __future__ import annotations
 
 from minipusht import report
 from minipusht.policies import zoo
-from minipusht.studies import common
+from minipusht.studies import Study, common
 
-CLAIMS = ("C1", "C3")
-SUMMARY = "TSD, MIP variants, RR, SF"
 # Tool-Hang success as printed (claim C1's table, averaged over 5 checkpoints and 3 architectures;
 # the paper's precise task, not Push-T): drawn on the success panel, tabled beside ours.
 PAPER = {
@@ -56,7 +54,7 @@ def evals(e: zoo.Entry) -> list[tuple[dict, dict]]:
     return [({"nfe": ""}, {})]
 
 
-def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
+def run(*, seeds, jobs, episodes, out_dir, progress):
     out_dir = common.out_dir("variants", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     rows = common.evaluate_entries(entries, jobs, episodes, progress, common.method_key, evals)
@@ -82,3 +80,13 @@ def paired(rows: list[dict]) -> list[dict]:
         mine = [r for r in rows if labels is None or r["label"] in (baseline, *labels)]
         out += common.paired_rows(mine, baseline, "label")
     return out
+
+
+STUDY = Study(
+    name="variants",
+    summary="TSD, MIP variants, RR, SF",
+    claims=("C1", "C3"),
+    paper=PAPER,
+    needs=needs,
+    run=run,
+)
