@@ -332,3 +332,15 @@ def test_bad_argument_exit_code_through_the_module_entry_point():
         timeout=120,
     )
     assert done.returncode == 2 and "valid: regression, flow" in done.stderr
+
+
+@pytest.mark.parametrize("name", list(tasks.TASKS))
+def test_every_task_declares_every_name_of_the_spec(name):
+    """The interface ``toyexp/tasks/__init__.py`` lists, ``compare`` included (None where a
+    task has no curves to compare): the report reads the declaration, it does not probe."""
+    module = tasks.get(name)
+    for attr in ("NAME", "CONFIGS", "OBJECTIVES", "TABLE_METRICS", "KEY_METRICS", "make_data",
+                 "evaluate", "describe", "plot", "compare"):  # fmt: skip
+        assert hasattr(module, attr), f"{name} does not declare {attr}"
+    assert module.compare is None or callable(module.compare)
+    assert (module.compare is None) == (name != "sin_inverse")  # the one task with pairs

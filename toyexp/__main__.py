@@ -12,7 +12,6 @@ the objective spec syntax and ``toyexp/tasks/*.py`` for the data and every metri
 
 import argparse
 import functools
-import math
 import os
 import shlex
 import sys
@@ -35,10 +34,9 @@ from .runner import (
     parse_spec,
     run_group_portable,
     task_configs,
-    task_data,
     warm_up,
 )
-from .tables import plot_steps, reference_rows, summarize, table
+from .task_report import report, shortcut_rows
 
 DESCRIPTION = """\
 Train every toy task x objective x seed, print one mean ± std table per task configuration and
@@ -203,7 +201,7 @@ def execute(
     run = functools.partial(_indexed, functools.partial(run_group_portable, fused=not sequential))
     done = {}
     for index, group in sweep.run(run, enumerate(groups), workers, ordered=False, setup=setup):
-        done[index] = group
+        done[index] = [_received(result) for result in group]
         bar.update(len(group))
     bar.close()
     # in the jobs' order, whichever finished first: the same rows in the same order on any
@@ -211,144 +209,18 @@ def execute(
     return [row for index in sorted(done) for row in done[index]]
 
 
+def _received(result: dict) -> dict:
+    """A worker's result with its predictions back as torch tensors (they travel as numpy
+    arrays, ``runner.run_group_portable``): converted once, here, for everything after."""
+    preds = {label: {k: None if v is None else torch.from_numpy(v) for k, v in p.items()}
+             for label, p in result["preds"].items()}  # fmt: skip
+    return result | {"preds": preds}
+
+
 def _indexed(run, item):
     """``(index, run(group))`` for the item ``(index, group)`` (a worker of ``execute``)."""
     index, group = item
     return index, run(group)
-
-
-def _order(summary, labels, conds, losses):
-    def key(row):
-        is_ref = row["objective"].startswith("ref:")
-        return (
-            is_ref,
-            labels.index(row["objective"]) if row["objective"] in labels else 0,
-            conds.index(row["cond"]) if row["cond"] in conds else 0,
-            losses.index(row["loss"]) if row["loss"] in losses else 0,
-            row["steps"],
-        )
-
-    return sorted(summary, key=key)
-
-
-def shortcut_rows(task: str, config: str, summary: list[dict]) -> list[dict]:
-    """Claim S1 in one line per read-out: L2 error, the task's second key metric, training time
-    (end to end) and its ratio to MIP's."""
-    module = tasks.get(task)
-    key = module.KEY_METRICS[1] if len(module.KEY_METRICS) > 1 else None
-    timed = [r for r in summary if "train_s_mean" in r]
-    mip = next((r["train_s_mean"] for r in timed if r["objective"] == "mip"), math.nan)
-    return [
-        {
-            "task": task,
-            "config": config,
-            "objective": r["objective"],
-            "seeds": r["n"],
-            "l2_mean": r["l2_mean"],
-            "l2_std": r["l2_std"],
-            "key_metric": key or "",
-            "key_mean": r[f"{key}_mean"] if key else math.nan,
-            "key_std": r[f"{key}_std"] if key else math.nan,
-            "train_s_mean": r["train_s_mean"],
-            "train_s_std": r["train_s_std"],
-            "teacher_s_mean": r.get("teacher_s_mean", 0.0),
-            "time_vs_mip": r["train_s_mean"] / mip,
-        }
-        for r in timed
-    ]
-
-
-def report(task: str, config: str, results, args) -> tuple[list[str], list[dict]]:
-    """Print and write everything for one task configuration; returns the printed text and the
-    summary rows."""
-    printed: list[str] = []
-
-    def say(text: str) -> None:
-        print(text)
-        printed.append(text)
-
-    module = tasks.get(task)
-    data = task_data(task, config)
-    mine = [r for r in results if r["job"].task == task and r["job"].config == config]
-    labels = [spec.label for spec in args.objectives] or list(module.OBJECTIVES)
-    conds = args.conds or list(module.CONFIGS[config].conds)
-    rows = [row for r in mine for row in r["rows"]]
-    summary = _order(
-        summarize(rows + reference_rows(task, config, args.seeds)), labels, conds, args.losses
-    )
-    steps = sorted({row["steps"] for row in rows})
-    show = tuple(
-        k
-        for k, values in (("cond", conds), ("loss", args.losses), ("steps", steps))
-        if len(values) > 1
-    )
-    prefix = f"{task}-{config}"
-    say(f"\n== {task} [{config}]: {module.describe(data)}")
-    say(table(summary, module.TABLE_METRICS, show))
-    if args.shortcuts:
-        say("\ntraining time in s, end to end (CTM, LMD: their teacher flow's included)")
-        say(table([r for r in summary if "train_s_mean" in r], ("train_s",), show))
-    args.out.mkdir(parents=True, exist_ok=True)
-    records.write_csv(args.out / f"{prefix}_runs.csv", rows, ".6g")
-    records.write_csv(args.out / f"{prefix}_summary.csv", summary, ".6g")
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cond, loss, seed, last = conds[0], args.losses[0], min(args.seeds), steps[-1]
-    chosen = [
-        r
-        for r in mine
-        if (r["job"].cond, r["job"].loss, r["job"].seed) == (cond, loss, seed)
-        and r["rows"][0]["steps"] == last
-    ]
-    preds = {
-        label: {k: None if v is None else torch.from_numpy(v) for k, v in p.items()}
-        for r in chosen
-        for label, p in r["preds"].items()
-    }
-    plotted = [
-        row
-        for row in summary
-        if row["cond"] in (cond, "-") and row["loss"] in (loss, "-") and row["steps"] in (last, 0)
-    ]
-    fig = module.plot(preds, data, plotted, args.out / f"{prefix}.png")
-    plt.close(fig)
-    if len(steps) > 1:
-        plot_steps(
-            summary,
-            module.KEY_METRICS,
-            f"{task} [{config}]: metrics vs training steps",
-            args.out / f"{prefix}_steps.png",
-        )
-    if hasattr(module, "compare"):
-        pair_rows = []
-        for combo in {(r["job"].cond, r["job"].loss, r["rows"][0]["steps"]) for r in mine}:
-            by_seed: dict[int, dict] = {}
-            for r in mine:
-                if (r["job"].cond, r["job"].loss, r["rows"][0]["steps"]) == combo:
-                    for label, p in r["preds"].items():
-                        by_seed.setdefault(r["job"].seed, {})[label] = torch.from_numpy(p["pred"])
-            for row in module.compare(by_seed, data):
-                pair_rows.append(
-                    {
-                        "task": task,
-                        "config": config,
-                        "objective": row.pop("pair"),
-                        "cond": combo[0],
-                        "loss": combo[1],
-                        "steps": combo[2],
-                        **row,
-                    }
-                )
-        if pair_rows:
-            pairs = summarize(sorted(pair_rows, key=lambda r: (r["cond"], r["loss"], r["steps"])))
-            say("\ncurve distance relative to error vs truth (<< 1: the same curve)")
-            say(table(pairs, ("rel_high", "rel_smooth", "rel_all"), show))
-            records.write_csv(args.out / f"{prefix}_pairs.csv", pairs, ".6g")
-    return printed, summary
 
 
 def cli_jobs(args: argparse.Namespace) -> list:

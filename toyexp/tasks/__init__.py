@@ -9,8 +9,8 @@ Each module defines ``NAME``, ``CONFIGS`` (named ``Config``s, the first the defa
 ``OBJECTIVES`` (its default objective specs for ``python -m toyexp``), ``TABLE_METRICS``,
 ``KEY_METRICS``, ``make_data(seed, config) -> Data``, ``evaluate(pred, data, std=None) -> dict``,
 ``describe(data) -> str`` and ``plot(preds, data, summary, path=None) -> Figure``; every metric
-is defined in its module docstring. ``sin_inverse`` also has ``compare`` (distances between
-curves of different objectives).
+is defined in its module docstring, and ``compare(preds, data) -> rows`` (distances between the
+curves of different objectives, ``sin_inverse``'s), ``compare = None`` where a task has none.
 """
 
 from types import ModuleType

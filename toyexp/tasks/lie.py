@@ -68,6 +68,7 @@ CONFIGS = {
 OBJECTIVES = STANDARD_OBJECTIVES + REPORT_MATCHES
 TABLE_METRICS = ("l2", "cos_mean", "cos_min", "proj_mean", "proj_max", "cos_axis")
 KEY_METRICS = ("l2", "proj_mean", "cos_mean")
+compare = None  # no curves to compare across objectives (sin_inverse has)
 
 
 def axes_at(c: torch.Tensor, alphas: torch.Tensor) -> torch.Tensor:

@@ -69,6 +69,7 @@ CONFIGS = {
 OBJECTIVES = STANDARD_OBJECTIVES + REPORT_MATCHES
 TABLE_METRICS = ("l2", "boundary", "diag_err", "offdiag_err", "subspace_pred", "subspace_err")
 KEY_METRICS = ("l2", "boundary", "subspace_pred")
+compare = None  # no curves to compare across objectives (sin_inverse has)
 
 
 def first_primes(n: int) -> list[int]:

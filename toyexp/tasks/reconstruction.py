@@ -39,6 +39,7 @@ CONFIGS = {
 OBJECTIVES = STANDARD_OBJECTIVES + REPORT_MATCHES
 TABLE_METRICS = ("l1", "l2")
 KEY_METRICS = ("l2",)
+compare = None  # no curves to compare across objectives (sin_inverse has)
 
 
 def target(c: torch.Tensor, config: Config) -> torch.Tensor:
