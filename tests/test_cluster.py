@@ -308,14 +308,15 @@ def test_scheduler_errors_are_one_line_and_exit_2(monkeypatch, capsys):
 
 
 def test_scheduler_is_offered_only_where_results_come_back(capsys):
-    """p1 and recipe train inside their own tasks, train and eval run in process: none of them
-    takes --scheduler (argparse refuses it, exit 2); the zoo and the zoo-backed studies do."""
+    """recipe trains inside its own tasks, train and eval run in process: none of them takes
+    --scheduler (argparse refuses it, exit 2); the zoo and the zoo-backed studies (p1 among
+    them: it trains through the zoo) do."""
     from minipusht.__main__ import build_parser
 
     parser = build_parser()
-    for argv in (["p1"], ["recipe"], ["train"], ["eval", "--checkpoint", "x.pt"]):
+    for argv in (["recipe"], ["train"], ["eval", "--checkpoint", "x.pt"]):
         with pytest.raises(SystemExit) as exited:
             parser.parse_args([*argv, "--scheduler", "tcp://127.0.0.1:1"])
         assert exited.value.code == 2
-    for argv in (["zoo"], ["loss"], ["reduction"]):
+    for argv in (["zoo"], ["p1"], ["loss"], ["reduction"]):
         assert parser.parse_args([*argv, "--scheduler", "tcp://h:1"]).scheduler == "tcp://h:1"
