@@ -10,6 +10,7 @@ loses only its task, and a task that raises is named while the others are kept.
 
 import csv
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -19,13 +20,15 @@ from pathlib import Path
 import pytest
 import torch
 
+# One worker runs the module: its tests share one LocalCluster (the module-scoped dask_client).
+pytestmark = pytest.mark.xdist_group("test_cluster")
+
 distributed = pytest.importorskip(
     "distributed", reason="dask.distributed is not installed (pip install -e .[cluster])"
 )
 import cloudpickle  # noqa: E402  (comes with dask)
 import dask  # noqa: E402
 
-from minipusht import data  # noqa: E402
 from minipusht.policies import training, zoo  # noqa: E402
 from minipusht.policies.chunk import TrainConfig  # noqa: E402
 from toyexp import cluster, sweep  # noqa: E402
@@ -77,11 +80,10 @@ def dask_client(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, expert_demos):
     """Two tiny zoo entries on a two-episode dataset, and their checkpoints trained serially."""
     folder = tmp_path_factory.mktemp("tiny")
-    path = folder / "demos.npz"
-    data.save(data.collect("deterministic", 2, seed=3, progress=False), path)
+    path = Path(shutil.copyfile(expert_demos("deterministic"), folder / "demos.npz"))
     entries = [
         zoo.Entry(TrainConfig(objective="regression", **TINY), str(path), 0),
         zoo.Entry(TrainConfig(objective="mip", **TINY), str(path), 1),

@@ -83,12 +83,8 @@ def test_a_stored_config_that_predates_a_field_gets_the_value_it_was_trained_wit
     assert TrainConfig.from_dict(stored | {"precision": "bf16"}).precision == "bf16"
 
 
-def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
-    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
-    ds = data.collect("deterministic", 2, seed=3, progress=False)
-    path = tmp_path / "demos.npz"
-    data.save(ds, path)
+def test_tiny_train_and_eval_end_to_end(tiny_demos, tmp_path):
+    path = tiny_demos
     torch.set_num_threads(1)
     config = TrainConfig(objective="mip", hidden=32, depth=1, steps=30, batch_size=64)
     policy, meta = training.train(config, path, seed=0, progress=False)

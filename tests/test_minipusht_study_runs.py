@@ -24,7 +24,7 @@ TINY = {"hidden": 8, "depth": 1, "steps": 4, "batch_size": 32, "ema": None}
 
 
 @pytest.fixture
-def tiny_zoo(tmp_path, monkeypatch):
+def tiny_zoo(tmp_path, monkeypatch, copy_demos):
     """``zoo.entry`` with ``TINY`` training on 2 demonstrations per expert style, a fresh cache."""
     torch.set_num_threads(1)
     monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
@@ -32,8 +32,7 @@ def tiny_zoo(tmp_path, monkeypatch):
     monkeypatch.setattr(deterministic, "CACHE_DIR", tmp_path / "cache")
     styles = {}
     for style in zoo.QUALITY_DATA:
-        styles[style] = str(tmp_path / f"{style}.npz")
-        data.save(data.collect(style, 2, seed=3, progress=False), styles[style])
+        styles[style] = str(copy_demos(tmp_path / f"{style}.npz", style))
     real_entry, default = zoo.entry, zoo.DEFAULT_DATA
 
     def entry(objective, seed=0, dataset=default, **changes):

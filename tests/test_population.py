@@ -26,6 +26,9 @@ import pytest
 
 from toyexp import objectives, population
 
+# One worker runs the module: its tests share the rows the module-scoped ``rows`` measures.
+pytestmark = pytest.mark.xdist_group("test_population")
+
 CONFIG = population.Config(steps=1000, n_train=2048, n_samples=1000)
 FIRST_PASS_IS_THE_MEAN = {
     "regression",

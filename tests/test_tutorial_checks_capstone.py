@@ -121,21 +121,17 @@ def test_an_objective_that_learns_the_wrong_target_is_rejected(write_objective):
         capstone.check_capstone(name, steps=200)
 
 
-def test_a_capstone_objective_trains_on_push_t_by_name(tmp_path, monkeypatch, capsys):
+def test_a_capstone_objective_trains_on_push_t_by_name(tiny_demos, capsys):
     """The README's path, on Push-T: ``python -m minipusht train --objective <dotted path>`` with
     a tiny U-Net (4 steps, 8 channels, 2 demonstrations), then ``load_policy`` and ``evaluate`` by
     the same name. The plumbing is checked, not the score."""
     import torch
 
-    from minipusht import data, evaluate, load_policy
+    from minipusht import evaluate, load_policy
     from minipusht.__main__ import main
-    from minipusht.policies import training
 
     torch.set_num_threads(1)
-    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
-    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
-    demos = str(tmp_path / "two.npz")
-    data.save(data.collect("deterministic", 2, seed=3, progress=False), demos)
+    demos = str(tiny_demos)
     tiny = {"hidden": 8, "depth": 1, "steps": 4, "batch_size": 32}
     argv = ["train", "--objective", "tutorial.solutions.mip3", "--data", demos, "--quiet"]
     main(argv + [f"--{k.replace('_', '-')}={v}" for k, v in tiny.items()])
