@@ -249,6 +249,7 @@ def test_toy_code_straight_flow_option_matches_its_equation():
     assert not torch.allclose(out, module.sample(net, obs, 2, nfe=3, noise="zero"))
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_writes_tables_and_figures(tmp_path, capsys):
     main(
         [

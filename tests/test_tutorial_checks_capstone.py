@@ -78,6 +78,7 @@ def test_unset_stub_is_not_attempted(capsys):
     assert "not attempted" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_describe_sorts_into_the_notebooks_groups():
     assert capstone.describe("tutorial.solutions.mip3")["group"] == "mode-snapping"
     assert capstone.describe("flow")["group"] == "sampling"

@@ -211,6 +211,7 @@ def test_flow_loss_and_sample_checks():
         )
 
 
+@pytest.mark.slow
 def test_flow_lab_trains_and_grades_the_modes():
     obj_checks.check_flow_lab(flow_loss, flow_sample)
     # one Euler step reads out the mean velocity: samples between the modes
@@ -264,6 +265,7 @@ def test_mip_checks():
         )
 
 
+@pytest.mark.slow
 def test_mip_lab_trains_and_matches_the_reference():
     obj_checks.check_mip_lab(mip_loss, mip_sample)
 
