@@ -5,9 +5,11 @@ contending with another busy process can be tens of times slower. (The suite-wid
 the xdist workers and the notebooks' grouping, is in the repository's top-level conftest.py.)
 """
 
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -57,3 +59,26 @@ def tiny_demos(tmp_path, monkeypatch, copy_demos):
     monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
     monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
     return copy_demos(tmp_path / "demos.npz", "deterministic")
+
+
+@pytest.fixture(scope="session")
+def run_once(tmp_path_factory) -> Callable[[str, Callable[[], Any]], Any]:
+    """``run_once(key, compute)``: ``compute()``'s result, computed by the first of this run's
+    xdist workers to need it and read back (``torch.load``) by the others, so that tests of one
+    deterministic measurement can run on both workers without doing it twice. For seeded
+    results only: what ``compute`` returns must not depend on which worker ran it."""
+    base = tmp_path_factory.getbasetemp()  # an xdist worker's is inside the run's own folder
+    folder = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "run_once"
+    folder.mkdir(exist_ok=True)
+
+    def get(key: str, compute: Callable[[], Any]) -> Any:
+        path = folder / f"{key}.pt"
+        if path.exists():
+            return torch.load(path, weights_only=True)
+        result = compute()
+        partial = path.with_suffix(f".{os.getpid()}.part")
+        torch.save(result, partial)
+        os.replace(partial, path)  # whole or absent: a worker never reads a half-written file
+        return result
+
+    return get

@@ -13,10 +13,13 @@ outcomes the claims distinguish rather than bound the fit tightly:
   on +1.
 
 The few-step shortcut policies (CTM, LMD, MeanFlow, 2 jumps) train on the bimodal toy only, at
-``population.SHORTCUT_CONFIG`` (lr 1e-3, 2000 steps, 4096 pairs); that test is marked slow
-(about a minute: CTM and LMD first train their teacher flow). Their tolerance on the mode
-weights is 0.15 rather than flow's 0.1: two jumps of a map learned at this budget, still far
-from a deterministic policy's 0.5.
+``population.SHORTCUT_CONFIG`` (lr 1e-3, 2000 steps, 4096 pairs), about a minute each (CTM and
+LMD first train their teacher flow). Their tolerance on the mode weights is 0.15 rather than
+flow's 0.1: two jumps of a map learned at this budget, still far from a deterministic policy's
+0.5.
+
+Every test here is marked slow: a row at ``CONFIG`` trains two networks for about the slow
+marker's 20 s.
 """
 
 import math
@@ -26,8 +29,7 @@ import pytest
 
 from toyexp import objectives, population
 
-# One worker runs the module: its tests share the rows the module-scoped ``rows`` measures.
-pytestmark = pytest.mark.xdist_group("test_population")
+pytestmark = pytest.mark.slow
 
 CONFIG = population.Config(steps=1000, n_train=2048, n_samples=1000)
 FIRST_PASS_IS_THE_MEAN = {
@@ -45,12 +47,16 @@ FIRST_PASS_IS_THE_MEAN = {
 
 
 @pytest.fixture(scope="module")
-def rows():
+def rows(run_once):
+    """``rows(label)``: the label's measurement at ``CONFIG``, made once per run (``run_once``:
+    the tests below reuse the parametrized rows' measurements, on either xdist worker)."""
     cache = {}
 
     def get(label):
         if label not in cache:
-            cache[label] = population.measure(label, CONFIG, seed=0)
+            cache[label] = run_once(
+                f"population-{label}", lambda: population.measure(label, CONFIG, seed=0)
+            )
         return cache[label]
 
     return get
@@ -109,7 +115,6 @@ def test_tsd_is_noisy_but_not_a_distribution_fit(rows):
 SHORTCUT_CONFIG = replace(population.SHORTCUT_CONFIG, n_samples=1000)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("label", ["ctm", "lmd", "meanflow"])
 def test_shortcut_policies_are_distributional(rows, label):
     """S1: the shortcut policies fit the distribution (component 1), MIP does not. Their 2-jump
