@@ -25,9 +25,13 @@ for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 # collects the whole suite, and the notebooks' kernels come on top of the workers.
 MAX_WORKERS = 2
 
-# The notebooks whose cells train for more than the slow marker's ~20 s (--durations shows the
-# cells' times); the quick suite skips each of them whole, since its cells share one kernel.
-SLOW_NOTEBOOKS: frozenset[str] = frozenset()
+# The notebooks with a cell that trains for more than the slow marker's ~20 s (--durations
+# shows the cells' times): notebook 01 fits the ten objectives and runs the flow and MIP labs
+# and the capstone's describe, each a slow test of its own, and its solutions run the same labs.
+# The quick suite skips each of them whole, since their cells share one kernel.
+SLOW_NOTEBOOKS = frozenset(
+    {"tutorial/01_objectives.ipynb", "tutorial/solutions/01_objectives.ipynb"}
+)
 
 
 @pytest.hookimpl(optionalhook=True)

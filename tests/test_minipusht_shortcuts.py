@@ -43,6 +43,7 @@ def test_meanflow_needs_no_teacher(tiny_demos):
                                     data.load(tiny_demos).sha256, 0) is None  # fmt: skip
 
 
+@pytest.mark.slow
 def test_shortcuts_study_writes_its_table_pairs_and_figure(tiny_demos, tmp_path, monkeypatch):
     torch.set_num_threads(1)
     demos = str(tiny_demos)
