@@ -65,8 +65,9 @@ def tiny_demos(tmp_path, monkeypatch, copy_demos):
 def run_once(tmp_path_factory) -> Callable[[str, Callable[[], Any]], Any]:
     """``run_once(key, compute)``: ``compute()``'s result, computed by the first of this run's
     xdist workers to need it and read back (``torch.load``) by the others, so that tests of one
-    deterministic measurement can run on both workers without doing it twice. For seeded
-    results only: what ``compute`` returns must not depend on which worker ran it."""
+    deterministic measurement can run on both workers without doing it twice (two workers
+    asking at the same moment may both compute it). For seeded results only: what ``compute``
+    returns must not depend on which worker ran it."""
     base = tmp_path_factory.getbasetemp()  # an xdist worker's is inside the run's own folder
     folder = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "run_once"
     folder.mkdir(exist_ok=True)
