@@ -26,11 +26,17 @@ for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 MAX_WORKERS = 2
 
 # The notebooks with a cell that trains for more than the slow marker's ~20 s (--durations
-# shows the cells' times): notebook 01 fits the ten objectives and runs the flow and MIP labs
-# and the capstone's describe, each a slow test of its own, and its solutions run the same labs.
-# The quick suite skips each of them whole, since their cells share one kernel.
+# shows the cells' times): 01 fits the ten objectives and its solutions run the flow and MIP
+# labs and the capstone's describe (each a slow test of its own); 03 trains its toy networks;
+# 06 trains and evaluates a Push-T policy. The quick suite skips each of them whole, since a
+# notebook's cells share one kernel.
 SLOW_NOTEBOOKS = frozenset(
-    {"tutorial/01_objectives.ipynb", "tutorial/solutions/01_objectives.ipynb"}
+    {
+        "tutorial/01_objectives.ipynb",
+        "tutorial/solutions/01_objectives.ipynb",
+        "tutorial/03_manifold_adherence.ipynb",
+        "tutorial/06_minipusht.ipynb",
+    }
 )
 
 
