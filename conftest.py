@@ -25,11 +25,11 @@ for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 # collects the whole suite, and the notebooks' kernels come on top of the workers.
 MAX_WORKERS = 2
 
-# The notebooks with a cell that trains for more than the slow marker's ~20 s (--durations
-# shows the cells' times): 01 fits the ten objectives and its solutions run the flow and MIP
-# labs and the capstone's describe (each a slow test of its own); 03 trains its toy networks;
-# 06 trains and evaluates a Push-T policy. The quick suite skips each of them whole, since a
-# notebook's cells share one kernel.
+# The notebooks with a cell that runs for more than the slow marker's ~20 s (--durations shows
+# the cells' times): 01 fits the ten objectives and its solutions run the flow and MIP labs and
+# the capstone's describe (each a slow test of its own); 03 trains its toy networks; 06
+# evaluates the shipped Push-T policies over many episodes. The quick suite skips each of them
+# whole, since a notebook's cells share one kernel.
 SLOW_NOTEBOOKS = frozenset(
     {
         "tutorial/01_objectives.ipynb",
