@@ -9,11 +9,13 @@
 - the expert: seconds per episode, and the time to collect 200 demonstrations;
 - a policy: training time (``policies.training.train`` at its default config) and 100 batched
   evaluation episodes (skipped with ``--no-policy``);
-- training throughput against the machine's limit: the single-thread float32 and bfloat16
-  matmul peaks (best of a few 1024 x 1024 products) and, for the default network and the recipe
-  search's 256 x 4 one (the latter in float32 and in bfloat16 mixed precision), optimiser
-  steps/s, the FLOP per step counted by ``torch.utils.flop_counter`` (``training.flop_per_step``),
-  the achieved GFLOP/s and its fraction of the peak of its precision, all in one run;
+- training throughput against the machine's limit (``minipusht.bench_roofline``; alone with
+  ``--roofline``): the CPU and PyTorch's CPU capability, the single-thread float32 and bfloat16
+  matmul peaks (best of a few 1024 x 1024 products) and, for the recipe's U-Net and the MLPs
+  (float32 and bfloat16 mixed precision), optimiser steps/s, the FLOP per step counted by
+  ``torch.utils.flop_counter`` (``training.flop_per_step``), the achieved GFLOP/s, its fraction
+  of the peak of its precision and the minutes per ``TrainConfig().steps`` steps, then the
+  U-Net's convolutions alone as a measured bound, all in one run;
 - the training cost of MIP against the shortcut policies of claim S1 (CTM and LMD end to end,
   their teacher flow included), in one run;
 - with ``--threads``, instead of the rest: how to spend the 2 cores on training, one job with
@@ -143,42 +145,6 @@ def _random_run(config) -> tuple:
     return obs, act, net, kw
 
 
-def training_roofline(steps: int = 200) -> list[dict]:
-    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP: the 128 x 3 MLP of
-    the default before the recipe search, the search's best MLP (256 x 4) and the default
-    temporal U-Net (16 channels, 2 levels), in float32 and bfloat16 mixed precision (random data
-    of the Push-T shapes; one thread)."""
-    from dataclasses import replace
-
-    from minipusht.policies.chunk import TrainConfig
-    from minipusht.policies.training import flop_per_step
-    from toyexp.train import fit
-
-    out = []
-    for objective in ("regression", "mip"):
-        for changes in (
-            {"arch": "mlp", "hidden": 128, "depth": 3, "precision": "fp32"},  # before the search
-            {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "fp32"},
-            {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "bf16"},  # the MLP's best
-            {"arch": "unet", "hidden": 16, "depth": 2, "precision": "fp32"},  # the default
-            {"arch": "unet", "hidden": 16, "depth": 2, "precision": "bf16"},
-        ):
-            config = replace(TrainConfig(objective=objective), **changes)
-            obs, act, net, kw = _random_run(config)
-            kw["precision"] = config.precision
-            fit(objective, net, obs, act, steps=20, **kw)  # warm-up
-            seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
-            flop = flop_per_step(config)
-            out.append({
-                "network": f"{objective} {_net_name(config)} {config.precision}",
-                "precision": config.precision,
-                "steps_per_s": steps / seconds,
-                "gflop_per_step": flop / 1e9,
-                "gflops": flop * steps / seconds / 1e9,
-            })  # fmt: skip
-    return out
-
-
 def shortcut_costs(steps: int = 200) -> list[dict]:
     """Training cost of MIP and the few-step shortcut policies (claim S1) at the default config,
     measured back to back in one run: seconds per ``TrainConfig().steps`` steps (random data of
@@ -247,11 +213,6 @@ def threads_versus_jobs(steps: int = 400) -> list[dict]:
     return out
 
 
-def _net_name(config) -> str:
-    """``MLP 256x4`` (width x blocks) or ``U-Net 16x2`` (base channels x levels)."""
-    return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
-
-
 def bench_policy(quick: bool = False) -> dict[str, float]:
     """Training speed per P1 objective and the time of 100 batched evaluation episodes.
 
@@ -288,7 +249,18 @@ def main() -> None:
         action="store_true",
         help="only: one training job with 1 or 2 threads against two 1-thread jobs at once",
     )
+    parser.add_argument(
+        "--roofline",
+        action="store_true",
+        help="only: the machine, the matmul peaks, training throughput against them and the "
+        "U-Net's convolution bound (minipusht.bench_roofline)",
+    )
     args = parser.parse_args()
+    if args.roofline:  # torch only where it is needed (a side env for gym-pusht may lack it)
+        from minipusht.bench_roofline import print_throughput
+
+        print_throughput(quick=args.quick)
+        return
     if args.threads:
         load = os.getloadavg()[0]
         print(f"training steps/s summed over the jobs (1-minute load before: {load:.2f}):")
@@ -313,6 +285,7 @@ def main() -> None:
     if not args.no_policy:
         import torch
 
+        from minipusht.bench_roofline import print_throughput
         from minipusht.policies.chunk import TrainConfig
 
         # One thread, as in training: these networks are too small to gain from a second one,
@@ -321,31 +294,13 @@ def main() -> None:
 
         for key, value in bench_policy(quick=args.quick).items():
             print(f"  {key:34s} {value:7.1f}")
-        from toyexp.bench import matmul_peak_gflops
-
-        peaks = {dtype: matmul_peak_gflops(dtype=dtype) for dtype in ("fp32", "bf16")}
-        print(
-            f"training throughput (one thread; matmul peak {peaks['fp32']:.0f} GFLOP/s in "
-            f"float32, {peaks['bf16']:.0f} in bfloat16):"
-        )
-        rows = training_roofline(50 if args.quick else 200)
-        for row in rows:
-            print(
-                f"  {row['network']:23s} {row['steps_per_s']:6.1f} steps/s  "
-                f"{row['gflop_per_step']:5.2f} GFLOP/step  {row['gflops']:5.1f} GFLOP/s  "
-                f"({row['gflops'] / peaks[row['precision']]:4.0%} of its peak)"
-            )
+        print_throughput(quick=args.quick)
         print(f"training cost per {TrainConfig().steps} steps, one run (claim S1):")
         for row in shortcut_costs(50 if args.quick else 200):
             print(
                 f"  {row['objective']:9s} own {row['own_s'] / 60:5.1f} min  end to end "
                 f"{row['end_to_end_s'] / 60:5.1f} min  ({row['vs_mip']:.2f}x MIP)"
             )
-        rate = {row["network"]: row["steps_per_s"] for row in rows}
-        for objective in ("regression", "mip"):
-            for net in ("MLP 256x4", "U-Net 16x2"):
-                ratio = rate[f"{objective} {net} bf16"] / rate[f"{objective} {net} fp32"]
-                print(f"  {objective} {net}: bf16 autocast {ratio:.2f}x the float32 steps/s")
 
 
 if __name__ == "__main__":

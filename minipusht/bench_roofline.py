@@ -1,0 +1,185 @@
+"""Training throughput against the machine's matmul peak (``python -m minipusht.bench``, and
+``--roofline`` for this part alone), printed, never asserted.
+
+In one run: the machine (CPU model and PyTorch's CPU capability, e.g. AVX2 or AVX512), the
+single-thread float32 and bfloat16 matmul peaks, then for the default network before the recipe
+search (MLP 128 x 3), the search's best MLP (256 x 4) and the recipe's temporal U-Net, trained
+by ``toyexp.train.fit`` for regression and MIP: steps/s, counted FLOP per step, GFLOP/s, the
+fraction of its precision's peak and the minutes per ``TrainConfig().steps`` steps.
+
+Beside the U-Net's figures, a measured bound: its convolutions alone (every convolution call of
+one training step, at the step's shapes and with the same kernels, forward and backward) timed
+interleaved with whole training steps. Their GFLOP/s is what those kernels give on this
+machine, and the step's FLOP over the convolutions' time alone is the fraction of the peak a
+step would reach if all its other work (normalisation, activations, FiLM, the optimiser, the
+data) cost nothing: an upper bound for any change that keeps these convolution kernels.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import replace
+
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from minipusht.bench import _random_run, _timed
+
+NETWORKS = (
+    {"arch": "mlp", "hidden": 128, "depth": 3, "precision": "fp32"},  # before the search
+    {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "fp32"},
+    {"arch": "mlp", "hidden": 256, "depth": 4, "precision": "bf16"},  # the MLP's best
+    {"arch": "unet", "hidden": 16, "depth": 2, "precision": "fp32"},  # the recipe
+    {"arch": "unet", "hidden": 16, "depth": 2, "precision": "bf16"},
+)
+
+
+def machine() -> str:
+    """The CPU's model name (``/proc/cpuinfo``, where there is one) and PyTorch's CPU
+    capability, the kernel family its operators dispatch to (``AVX2``, ``AVX512``, ...)."""
+    name = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as info:
+            name = next(line.split(":", 1)[1].strip() for line in info if "model name" in line)
+    except (OSError, StopIteration):
+        pass
+    return f"{name}, PyTorch CPU capability {torch.backends.cpu.get_cpu_capability()}"
+
+
+def _net_name(config) -> str:
+    """``MLP 256x4`` (width x blocks) or ``U-Net 16x2`` (base channels x levels)."""
+    return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
+
+
+def training_roofline(steps: int = 200) -> list[dict]:
+    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP and each of
+    ``NETWORKS`` (random data of the Push-T shapes; one thread)."""
+    from minipusht.policies.chunk import TrainConfig
+    from minipusht.policies.training import flop_per_step
+    from toyexp.train import fit
+
+    out = []
+    for objective in ("regression", "mip"):
+        for changes in NETWORKS:
+            config = replace(TrainConfig(objective=objective), **changes)
+            obs, act, net, kw = _random_run(config)
+            kw["precision"] = config.precision
+            fit(objective, net, obs, act, steps=20, **kw)  # warm-up
+            seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+            flop = flop_per_step(config)
+            out.append({
+                "network": f"{objective} {_net_name(config)} {config.precision}",
+                "precision": config.precision,
+                "steps_per_s": steps / seconds,
+                "gflop_per_step": flop / 1e9,
+                "gflops": flop * steps / seconds / 1e9,
+            })  # fmt: skip
+    return out
+
+
+def conv_replay(objective: str, net: nn.Module, obs: torch.Tensor, act: torch.Tensor):
+    """A callable that replays every convolution call of one training step of ``objective``
+    on the batch ``obs (B, obs_dim)``, ``act (B, H, A)``: each convolution module found by
+    forward hooks during one loss evaluation (MIP calls the network twice), run forward on a
+    random input of its recorded shape (requiring a gradient where the recorded input did) and
+    backward from a random output gradient (inputs seeded; weight gradients accumulate in
+    ``net``)."""
+    from toyexp import objectives
+
+    calls, hooks = [], []
+    for module in net.modules():
+        if isinstance(module, (nn.Conv1d, nn.ConvTranspose1d)):
+            hook = module.register_forward_hook(
+                lambda m, args, _: calls.append((m, args[0].shape, args[0].requires_grad))
+            )
+            hooks.append(hook)
+    try:
+        objectives.get(objective).loss(net, obs, act, generator=torch.Generator().manual_seed(0))
+    finally:
+        for hook in hooks:
+            hook.remove()
+    gen = torch.Generator().manual_seed(0)
+    inputs = [torch.randn(shape, generator=gen).requires_grad_(grad) for _, shape, grad in calls]
+    with torch.no_grad():
+        grads = [
+            torch.randn(m(x).shape, generator=gen)
+            for (m, _, _), x in zip(calls, inputs, strict=True)
+        ]
+
+    def convolutions() -> None:
+        for (module, _, _), x, grad in zip(calls, inputs, grads, strict=True):
+            module(x).backward(grad)
+
+    convolutions.calls = len(calls)
+    return convolutions
+
+
+def conv_bound(objective: str, steps: int = 20, repeats: int = 5) -> dict:
+    """For the recipe's U-Net (float32, one thread): the median seconds of one training step
+    (``fit``, ``steps`` steps per timing) and of its convolutions alone (``conv_replay``),
+    timed in turn ``repeats`` times, and the FLOP of both (``torch.utils.flop_counter``)."""
+    from minipusht.policies.chunk import TrainConfig
+    from minipusht.policies.training import flop_per_step
+    from toyexp.train import fit
+
+    config = TrainConfig(objective=objective)
+    obs, act, net, kw = _random_run(config)
+    convolutions = conv_replay(objective, net, obs[: config.batch_size], act[: config.batch_size])
+    with FlopCounterMode(display=False) as counter:
+        convolutions()
+    fit(objective, net, obs, act, steps=steps, **kw)  # warm-up
+    step_s, conv_s = [], []
+    for _ in range(repeats):
+        step_s.append(_timed(lambda: fit(objective, net, obs, act, steps=steps, **kw)) / steps)
+        start = time.perf_counter()
+        for _ in range(steps):
+            convolutions()
+        conv_s.append((time.perf_counter() - start) / steps)
+    return {
+        "calls": convolutions.calls,
+        "step_s": statistics.median(step_s),
+        "conv_s": statistics.median(conv_s),
+        "step_flop": flop_per_step(config),
+        "conv_flop": counter.get_total_flops(),
+    }
+
+
+def print_throughput(quick: bool = False) -> None:
+    """The machine, the peaks, ``training_roofline``'s rows with minutes per
+    ``TrainConfig().steps`` steps, the bf16/fp32 ratios and the U-Net's ``conv_bound``."""
+    from minipusht.policies.chunk import TrainConfig
+    from toyexp.bench import _load_average, matmul_peak_gflops
+
+    torch.set_num_threads(1)
+    full = TrainConfig().steps
+    peaks = {dtype: matmul_peak_gflops(dtype=dtype) for dtype in ("fp32", "bf16")}
+    print(f"training throughput on {machine()}; one thread; 1-minute load {_load_average():.2f}")
+    print(f"  matmul peak {peaks['fp32']:.3g} GFLOP/s in float32, {peaks['bf16']:.3g} in bfloat16")
+    rows = training_roofline(50 if quick else 200)
+    for row in rows:
+        print(
+            f"  {row['network']:23s} {row['steps_per_s']:6.1f} steps/s  "
+            f"{row['gflop_per_step']:5.2f} GFLOP/step  {row['gflops']:5.1f} GFLOP/s  "
+            f"({row['gflops'] / peaks[row['precision']]:4.0%} of its peak)  "
+            f"{full / row['steps_per_s'] / 60:5.1f} min per {full} steps"
+        )
+    rate = {row["network"]: row["steps_per_s"] for row in rows}
+    for objective in ("regression", "mip"):
+        for net in ("MLP 256x4", "U-Net 16x2"):
+            ratio = rate[f"{objective} {net} bf16"] / rate[f"{objective} {net} fp32"]
+            print(f"  {objective} {net}: bf16 autocast {ratio:.2f}x the float32 steps/s")
+    peak = peaks["fp32"] * 1e9
+    print("  the U-Net's convolutions alone (same shapes and kernels, forward and backward),")
+    print("  timed in turn with whole training steps:")
+    for objective in ("regression", "mip"):
+        b = conv_bound(objective, 10 if quick else 20, 3 if quick else 5)
+        print(
+            f"  {objective:10s} {b['calls']} convolutions at "
+            f"{b['conv_flop'] / b['conv_s'] / peak:4.0%} of the peak, "
+            f"{b['conv_flop'] / b['step_flop']:4.0%} of the step's FLOP, "
+            f"{b['conv_s'] / b['step_s']:4.0%} of its time; the step at "
+            f"{b['step_flop'] / b['step_s'] / peak:4.0%} of the peak, at most "
+            f"{b['step_flop'] / b['conv_s'] / peak:4.0%} if all else cost nothing"
+        )
