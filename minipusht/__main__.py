@@ -47,14 +47,14 @@ def _expert(args: argparse.Namespace) -> None:
 
 
 def _threads(args: argparse.Namespace) -> None:
-    """``--threads`` for this process; ``--device`` for every training here and in the worker
-    processes this command starts (``$TRAINING_DEVICE``, read by ``training.train``)."""
+    """``--threads`` for this process (one unless told); ``--device`` for every training here
+    and in the worker processes this command starts (``$TRAINING_DEVICE``, read by
+    ``training.train``)."""
     import os
 
     import torch
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     if getattr(args, "device", None):
         from minipusht.policies.training import DEVICE_VARIABLE, training_device
 
@@ -162,7 +162,7 @@ def _zoo(args: argparse.Namespace) -> None:
               f"{hours:.1f} h of training (each timed beside the jobs running then)")  # fmt: skip
         return
     _threads(args)
-    zoo.prepare(entries, args.jobs, progress=not args.quiet)
+    zoo.prepare(entries, args.jobs, progress=not args.quiet, threads=args.threads)
     print(f"all {len(entries)} policies of {', '.join(names)} are trained")
     if args.ship:
         zoo.ship(entries)
@@ -176,7 +176,13 @@ TRAIN_IN_TASKS = ("p1", "recipe")
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
-    p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
+    p.add_argument(
+        "--threads",
+        type=cli.count(1),
+        default=1,
+        help="torch threads (default 1: float reductions depend on the thread count, and "
+        "run.txt and checkpoints record it)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--device",
@@ -212,7 +218,10 @@ def _add_study(sub, name: str) -> None:
         help="policies trained at once (processes; 2 cores)",
     )  # fmt: skip
     if "episodes" in inspect.signature(module.run).parameters:
-        p.add_argument("--episodes", type=int, default=100, help="closed-loop episodes")
+        p.add_argument(
+            "--episodes", type=int, default=getattr(module, "EPISODES", 100),
+            help="closed-loop episodes (on the test states)",
+        )  # fmt: skip
     _add_run_options(p)
     if name not in TRAIN_IN_TASKS:
         cluster.add_scheduler_option(p)

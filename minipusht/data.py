@@ -37,8 +37,11 @@ from toyexp import files
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
-# Tags that keep the seed streams of data collection and evaluation apart.
+# Tags that keep the seed streams of data collection and evaluation apart (3 is the
+# deterministic study's own reset stream, ``minipusht.studies.deterministic.DET_STREAM``).
+# EVAL_STREAM: the states every study was measured on before the validation / test split.
 DATA_STREAM, EXPERT_STREAM, EVAL_STREAM = 0, 1, 2
+VALIDATION_STREAM, TEST_STREAM, SAMPLING_STREAM = 4, 5, 6
 
 
 def stream_seed(stream: int, seed: int, index: int) -> int:
@@ -293,12 +296,27 @@ def default_name(style: str, seed: int, episodes: int) -> str:
 
 
 def eval_reset_seeds(seed: int, episodes: int) -> list[int]:
-    """The reset seeds of evaluation episode 0..episodes-1 (disjoint from the data streams)."""
+    """The reset seeds of the old evaluation stream, episode 0..episodes-1: the states the
+    recipe was tuned on and the committed closed-loop tables were measured on until they are
+    regenerated on ``test_reset_seeds``."""
     return [stream_seed(EVAL_STREAM, seed, i) for i in range(episodes)]
 
 
+def validation_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of validation episode 0..episodes-1: the states on which settings are chosen
+    (the recipe search, any best-of); never used for a reported number."""
+    return [stream_seed(VALIDATION_STREAM, seed, i) for i in range(episodes)]
+
+
+def test_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of test episode 0..episodes-1: the states of every reported closed-loop
+    number (``evaluation.evaluate``'s default), disjoint from the validation, old evaluation and
+    demonstration streams (``tests/test_minipusht_evaluation.py``)."""
+    return [stream_seed(TEST_STREAM, seed, i) for i in range(episodes)]
+
+
 def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: bool = True) -> dict:
-    """The expert's success rate from the evaluation initial states ``eval_reset_seeds(seed)``.
+    """The expert's success rate from the test initial states ``test_reset_seeds(seed)``.
 
     Returns dict with ``success`` (fraction), ``mean_steps``, ``seconds_per_episode``, and
     ``failed_seeds`` (reset seeds of the failures).
@@ -307,7 +325,7 @@ def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: boo
     expert = Expert(style, seed=0)
     successes, steps, failed = 0, [], []
     start = time.perf_counter()
-    seeds = eval_reset_seeds(seed, episodes)
+    seeds = test_reset_seeds(seed, episodes)
     for i, reset_seed in enumerate(tqdm(seeds, desc=f"expert {style}", disable=not progress)):
         expert.reset(seed=stream_seed(EXPERT_STREAM, seed, i))
         episode = run_episode(env, expert, seed=reset_seed)

@@ -12,7 +12,7 @@ from minipusht.env import PushTEnv, reset_state_of
 from minipusht.policies import evaluation, probe, training, zoo
 from minipusht.policies.chunk import ChunkPolicy, Normaliser, TrainConfig
 from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
-from minipusht.studies.clusters import FirstChunk, gaussian_separation, separation
+from minipusht.studies.clusters import gaussian_separation, separation
 from minipusht.studies.diversity import route, winding
 from minipusht.studies.lipschitz import measure
 from minipusht.studies.stabilise import TWO_PASS, two_pass
@@ -205,9 +205,10 @@ def test_evaluate_from_start_states_with_a_first_chunk():
     start = np.array([[100.0, 100.0, 256.0, 256.0, 0.0]] * 2)
     chunk = np.tile(np.array([[200.0, 120.0]]), (2, 16, 1))
     r = evaluation.evaluate(
-        FirstChunk(policy, chunk),
+        policy,
         2,
         start_states=start,
+        first_chunks=chunk,
         max_steps=8,
         trajectories=True,
         progress=False,

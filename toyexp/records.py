@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import math
+import platform
 import shlex
 import statistics
 import subprocess
@@ -109,8 +110,49 @@ def git_commit() -> str:
     return sha + (" with uncommitted changes" if dirty else "")
 
 
+def cpu_model() -> str:
+    """The CPU's name: ``model name`` of ``/proc/cpuinfo`` (Linux), else
+    ``platform.processor()``, else ``"unknown"``."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine() -> dict[str, str | int]:
+    """What a float result depends on besides the code and the seeds: the CPU model, the
+    kernel path torch dispatches to on it (``torch.backends.cpu.get_cpu_capability()``: the
+    same seeded draw differs between ``AVX2`` and ``AVX512``), this process's torch threads
+    (reductions split by thread) and the versions of python, torch, numpy and pymunk (the
+    Push-T physics). Stored in every ``run.txt`` and every Push-T checkpoint."""
+    from importlib import metadata
+
+    import numpy
+    import torch
+
+    try:
+        pymunk = metadata.version("pymunk")
+    except metadata.PackageNotFoundError:
+        pymunk = "not installed"
+    return {
+        "cpu": cpu_model(),
+        "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+        "torch_threads": int(torch.get_num_threads()),
+        "python": platform.python_version(),
+        "torch": str(torch.__version__),  # a str subclass, which weights-only loading refuses
+        "numpy": str(numpy.__version__),
+        "pymunk": pymunk,
+    }
+
+
 def write_run_txt(out_dir: Path, argv: list[str], *lines: str, name: str = "run.txt") -> Path:
     """``out_dir/name``: the command line ``argv``, the git commit, then ``lines`` (seeds,
-    wall time, ...), one per line. Returns the path."""
-    text = "\n".join([shlex.join(argv), f"git commit {git_commit()}", *lines]) + "\n"
+    wall time, ...), one per line, then the ``machine()`` that ran it, one ``key value`` line
+    each. Returns the path."""
+    made_on = [f"{key} {value}" for key, value in machine().items()]
+    text = "\n".join([shlex.join(argv), f"git commit {git_commit()}", *lines, *made_on]) + "\n"
     return files.write_text(Path(out_dir) / name, text)

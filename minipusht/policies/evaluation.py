@@ -1,10 +1,19 @@
 """Run policies on Push-T: closed-loop rollouts (all episodes batched) and the open-loop error.
 
-    result = evaluate(policy, episodes=100, seed=0)   # success rate, mean max score
+    result = evaluate(policy, episodes=200, seed=0)   # success rate, mean max score (test states)
     error = open_loop_error(policy)                   # px per chunk index on the demonstrations
 
 ``evaluate`` takes any ``policies.Policy`` (a ``ChunkPolicy``, the nearest-neighbour policy, a
 study's wrapper); ``render`` turns its recorded frames into figures.
+
+An episode's result depends on the policy, ``seed``, its initial state and its index, never on
+how many other episodes run beside it: each episode draws its sampling noise from a generator
+of its own (``episode_generators``; ``PerEpisodeDraws`` splits every draw of a batch between
+them), and the network always sees blocks of ``BLOCK`` rows (the active episodes, the last block
+padded), since a CPU matrix product may round a row differently at another batch size. Within
+a block of fixed size the row's position does not change its result (tested by
+``tests/test_minipusht_evaluation.py``, which compares ``evaluate(p, 3)`` with the first 3
+episodes of ``evaluate(p, 7)``).
 """
 
 from __future__ import annotations
@@ -21,6 +30,59 @@ from minipusht.env import WORKSPACE, reset_state_of
 from minipusht.policies import Policy
 from minipusht.policies.chunk import ChunkPolicy, demo_steps
 from minipusht.policies.training import DEFAULT_DATA
+from toyexp.batched import RANDOM_DRAWS, SeedDraws
+
+# Rows per network call in ``evaluate``: fixed, so that a row's float rounding never depends on
+# the batch; prime, so that no other dimension of a draw (horizon 1-32, action 2, observation
+# features) equals it or a multiple of it and ``PerEpisodeDraws`` finds the batch dimension.
+BLOCK = 23
+
+
+class PerEpisodeDraws(SeedDraws):
+    """``toyexp.batched.SeedDraws`` for a batch of K episodes, one generator each: a draw from
+    ``placeholder`` of ``K * m`` rows gives each episode ``m`` consecutive rows from its own
+    generator (``m = 1`` for one sample per row; flow's mean action draws ``n_samples`` rows per
+    row after ``repeat_interleave``)."""
+
+    def __init__(self, placeholder: torch.Generator, generators: list[torch.Generator]):
+        super().__init__(placeholder, generators, 1)
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        if (kwargs or {}).get("generator") is self.placeholder and func in RANDOM_DRAWS:
+            shape = tuple(args[0]) if len(args) == 1 and not isinstance(args[0], int) else args
+            self.b = max(shape[0] // len(self.generators), 1)  # rows per episode of this draw
+        return super().__torch_function__(func, types, args, kwargs)
+
+
+def episode_generators(seed: int, episodes: int) -> list[torch.Generator]:
+    """The sampling noise of episode 0..episodes-1: one ``torch.Generator`` each, seeded from
+    ``data.stream_seed(data.SAMPLING_STREAM, seed, index)``, so that episode i draws the same
+    numbers whatever runs beside it."""
+    return [
+        torch.Generator().manual_seed(data.stream_seed(data.SAMPLING_STREAM, seed, i))
+        for i in range(episodes)
+    ]
+
+
+def plan(
+    policy: Policy,
+    histories: np.ndarray,
+    generators: list[torch.Generator],
+    **options,
+) -> np.ndarray:
+    """``policy.predict`` of ``histories (N, n_obs, 5)`` -> ``(N, horizon, 2)`` chunks, in
+    blocks of ``BLOCK`` rows (the last one padded with copies of its last row, whose chunks are
+    dropped), row i drawing its noise from ``generators[i]``. ``options``: ``nfe``, ``noise``."""
+    placeholder, padding = torch.Generator(), torch.Generator().manual_seed(0)
+    out = []
+    for start in range(0, len(histories), BLOCK):
+        block, mine = histories[start : start + BLOCK], generators[start : start + BLOCK]
+        pad = BLOCK - len(block)
+        block = np.concatenate([block, np.repeat(block[-1:], pad, axis=0)])
+        with PerEpisodeDraws(placeholder, mine + [padding] * pad):
+            chunks = policy.predict(block, generator=placeholder, **options)
+        out.append(chunks[: BLOCK - pad])
+    return np.concatenate(out)
 
 
 def evaluate(
@@ -35,21 +97,25 @@ def evaluate(
     record_every: int = 1,
     reset_seeds: list[int] | None = None,
     start_states: np.ndarray | None = None,
+    first_chunks: np.ndarray | None = None,
     max_steps: int | None = None,
     trajectories: bool = False,
     env_kwargs: dict | None = None,
     progress: bool = True,
 ) -> dict:
-    """Closed-loop evaluation from ``data.eval_reset_seeds(seed, episodes)``, all episodes batched.
+    """Closed-loop evaluation from ``data.test_reset_seeds(seed, episodes)``, all episodes batched.
 
     ``reset_seeds`` overrides the initial states (e.g. a dataset's ``reset_seeds``);
     ``start_states (episodes, 5)`` starts from given states instead (``env.reset_state_of``,
-    at rest, the first observation repeated as history). ``max_steps`` ends episodes early
+    at rest, the first observation repeated as history); ``first_chunks (episodes, horizon, 2)``
+    are executed first, before the policy plans (rollouts that start with a chosen chunk).
+    ``max_steps`` ends episodes early
     (default: the env's 300-step limit); ``trajectories`` returns every episode's states;
     ``env_kwargs`` go to ``gym.make`` (e.g. ``{"success_threshold": 0.98}``).
-    Every env steps in lock step, so one network call serves all unfinished episodes at each
-    re-planning point (every ``n_action`` steps). Sampling noise comes from
-    ``torch.Generator().manual_seed(seed)``.
+    The default states are the test stream, for reported numbers; a choice of settings passes
+    ``reset_seeds=data.validation_reset_seeds(...)`` instead. Every env steps in lock step, so
+    the network calls at each re-planning point (every ``n_action`` steps) serve all unfinished
+    episodes (``plan``); episode i's sampling noise comes from ``episode_generators(seed, ...)``.
 
     Returns dict with ``success`` (fraction with coverage > 0.95 within 300 steps), ``score``
     (mean over episodes of the maximum reward), per-episode arrays ``successes``, ``max_reward``,
@@ -64,10 +130,12 @@ def evaluate(
     if not 1 <= n_action <= horizon:
         raise ValueError(f"n_action must be in [1, {horizon}], got {n_action}")
     envs = [gym.make(ENV_ID, **(env_kwargs or {})) for _ in range(episodes)]
-    generator = torch.Generator().manual_seed(seed)
-    seeds = data.eval_reset_seeds(seed, episodes) if reset_seeds is None else list(reset_seeds)
+    generators = episode_generators(seed, episodes)
+    seeds = data.test_reset_seeds(seed, episodes) if reset_seeds is None else list(reset_seeds)
     if len(seeds) != episodes or (start_states is not None and len(start_states) != episodes):
         raise ValueError(f"need {episodes} reset seeds or start states")
+    if first_chunks is not None and len(first_chunks) != episodes:
+        raise ValueError(f"need {episodes} first chunks, got {len(first_chunks)}")
     history = np.zeros((episodes, n_obs, 5))
     for i, (env, reset_seed) in enumerate(zip(envs, seeds, strict=True)):
         if start_states is None:
@@ -86,7 +154,10 @@ def evaluate(
     bar = tqdm(total=episodes, desc=f"eval {policy.name}", disable=not progress)
     while active.any():
         idx = np.flatnonzero(active)
-        chunks = policy.predict(history[idx], nfe=nfe, noise=noise, generator=generator)
+        if first_chunks is not None:  # the first planning point: every episode is active
+            chunks, first_chunks = np.asarray(first_chunks, dtype=float), None
+        else:
+            chunks = plan(policy, history[idx], [generators[i] for i in idx], nfe=nfe, noise=noise)
         chunks = np.clip(chunks, 0.0, WORKSPACE)  # the action box (the env clips too)
         for j, i in enumerate(idx):
             env = envs[i]

@@ -34,7 +34,7 @@ from minipusht.policies.chunk import (
     TrainConfig,
     make_samples,
 )
-from toyexp import files, objectives
+from toyexp import files, objectives, records
 from toyexp.train import DEVICE_VARIABLE, fit, training_device  # noqa: F401 (re-exported)
 from toyexp.train import flop_per_step as count_step_flop
 
@@ -203,8 +203,9 @@ def train(
     ``cache_dir`` (default ``CACHE_DIR``) is the cache folder read and written, the teacher's
     included: a sweep's worker trains into a fresh one and hands the files back to the caller
     (``minipusht.policies.zoo.prepare``).
-    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``
-    (and ``curve`` when measured).
+    Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``,
+    ``machine`` (``toyexp.records.machine()`` of the training process; absent in checkpoints
+    written before it was recorded) and ``curve`` when measured.
     """
     ds = data.load(dataset)
     existing = None if retrain else find_checkpoint(config, ds.sha256, seed, cache_dir)
@@ -279,6 +280,7 @@ def train(
             float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
         ],
         n_samples=len(obs),
+        machine=records.machine(),  # CPU, kernel path, threads, versions: what it trained on
         **({"curve": points} if curve is not None else {}),
     )
     with files.atomic(path, "wb") as f:  # written whole, then renamed: never half a checkpoint

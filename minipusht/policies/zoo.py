@@ -132,20 +132,32 @@ def _given(e: Entry) -> dict[str, bytes]:
     return {} if path is None or path.parent == SHIPPED_DIR else {path.name: path.read_bytes()}
 
 
-def _train_one(task: tuple[Entry, bool, dict[str, bytes]]) -> tuple[str, float, dict[str, bytes]]:
-    """Train one entry into a fresh folder of this process, wherever it runs, and return (label,
-    training time, every checkpoint it wrote as bytes: its own, and a teacher's it trained)."""
-    e, progress, given = task
-    with tempfile.TemporaryDirectory(prefix="zoo-") as folder:
-        cluster.store(given, folder)
-        _, meta = train(e.config, e.dataset, e.seed, progress=progress, cache_dir=Path(folder))
-        made = {p.name: p.read_bytes() for p in sorted(Path(folder).glob("*.pt"))}
+def _train_one(
+    task: tuple[Entry, bool, dict[str, bytes], int],
+) -> tuple[str, float, dict[str, bytes]]:
+    """Train one entry on ``threads`` torch threads into a fresh folder of this process,
+    wherever it runs, and return (label, training time, every checkpoint it wrote as bytes: its
+    own, and a teacher's it trained). The calling process's thread count is restored after."""
+    import torch
+
+    e, progress, given, threads = task
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)  # the same numeric path in a worker and in this process
+    try:
+        with tempfile.TemporaryDirectory(prefix="zoo-") as folder:
+            cluster.store(given, folder)
+            _, meta = train(e.config, e.dataset, e.seed, progress=progress, cache_dir=Path(folder))
+            made = {p.name: p.read_bytes() for p in sorted(Path(folder).glob("*.pt"))}
+    finally:
+        torch.set_num_threads(previous)
     return e.label, float(meta["train_seconds"]), {k: v for k, v in made.items() if k not in given}
 
 
-def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
-    """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each;
-    on the executor of ``toyexp.sweep.use`` when one is set, a dask cluster's say).
+def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True, threads: int = 1) -> None:
+    """Train every entry that is not cached yet, ``jobs`` at a time, each on ``threads`` torch
+    threads whether it trains in a worker or, alone, in this process (thread counts change
+    float reductions, so one cache key gets one numeric path); on the executor of
+    ``toyexp.sweep.use`` when one is set, a dask cluster's say.
 
     Each task returns its checkpoints' bytes and this process writes them into its own
     ``training.CACHE_DIR`` (atomically), so it works the same when the workers are other
@@ -155,7 +167,7 @@ def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
     if not missing:
         return
     print(f"training {len(missing)} policies ({jobs} at a time)", flush=True)
-    tasks = [(e, progress and jobs == 1, _given(e)) for e in missing]
+    tasks = [(e, progress and jobs == 1, _given(e), threads) for e in missing]
     failures = []
     for _, out in cluster.each(
         _train_one, tasks, jobs, label=lambda t: t[0].label, desc="zoo", progress=progress

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from minipusht import MAX_EPISODE_STEPS, report
-from minipusht.policies import Policy, probe, zoo
+from minipusht.policies import probe, zoo
 from minipusht.policies.evaluation import evaluate
 from minipusht.studies import common
 
@@ -29,22 +29,6 @@ def needs(seed: int) -> list[zoo.Entry]:
 
 
 N_CLUSTER_STATES, N_SAMPLES, N_MC = 4, 256, 2
-
-
-class FirstChunk:
-    """``policy`` with its first call per batch replaced by given chunks (``(E, H, 2)``):
-    rollouts that start with a chosen action chunk and continue with the policy (a
-    ``policies.Policy``)."""
-
-    def __init__(self, policy: Policy, chunks: np.ndarray):
-        self.policy, self.chunks = policy, chunks
-        self.n_obs, self.horizon, self.name = policy.n_obs, policy.horizon, policy.name
-
-    def predict(self, history, **kwargs):
-        if self.chunks is not None:
-            chunks, self.chunks = self.chunks, None
-            return chunks
-        return self.policy.predict(history, **kwargs)
 
 
 def two_means(x: np.ndarray, seed: int = 0, iters: int = 50) -> np.ndarray:
@@ -99,10 +83,11 @@ def q_values(
     starts = np.repeat(history[-1][None], len(chunks) * N_MC, 0)
     first = np.repeat(chunks, N_MC, 0)
     r = evaluate(
-        FirstChunk(policy, first),
+        policy,
         len(starts),
         seed=seed,
         start_states=starts,
+        first_chunks=first,
         max_steps=horizon,
         progress=False,
     )

@@ -65,7 +65,7 @@ def run(seeds=(0,), jobs=1, episodes=100, out_dir=None, progress=True):
     out_dir = common.out_dir("diversity", out_dir)
     entries = [e for s in seeds for e in needs(s)]
     zoo.prepare(entries, jobs, progress)
-    reset_seeds = data.eval_reset_seeds(0, episodes)
+    reset_seeds = data.test_reset_seeds(0, episodes)  # evaluate's default states
     runs = {("expert", "-"): expert_trajectories("multimodal", reset_seeds)}
     for e in entries:
         modes = ("zero", "gaussian") if e.config.objective == "flow" else (None,)

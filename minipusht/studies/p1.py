@@ -5,8 +5,9 @@
 
 Every policy: the default ``TrainConfig`` (the training recipe of ``python -m minipusht recipe``:
 history 2, chunk 16, execute 8, see its docstring) on the shipped deterministic demonstrations;
-100 evaluation episodes from the same 100 initial states (``data.eval_reset_seeds(0, 100)``) for
-every policy, so that differences come from the policies, not from the draw of initial states.
+``EPISODES`` evaluation episodes from the same initial states, the test stream
+(``data.test_reset_seeds(0, EPISODES)``, never used to choose a setting), for every policy, so
+that differences come from the policies, not from the draw of initial states.
 Flow is sampled with 9 Euler steps from Gaussian noise (its default), the others with their
 defaults. Writes to ``--out`` (``outputs/minipusht/p1`` unless told):
 ``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
@@ -43,7 +44,7 @@ DESCRIPTION = (
     "filmstrip and GIF to --out (default outputs/minipusht/p1; the committed results: --out "
     "minipusht/results)."
 )
-SEEDS, JOBS = (0, 1, 2), 1  # the command's defaults
+SEEDS, JOBS, EPISODES = (0, 1, 2), 1, 200  # the command's defaults
 OBJECTIVES = zoo.P1_OBJECTIVES
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
@@ -119,7 +120,7 @@ def _one(task: tuple) -> dict:
 
 def run(
     seeds=(0, 1, 2),
-    episodes: int = 100,
+    episodes: int = EPISODES,
     dataset: str = DEFAULT_DATA,
     steps: int | None = None,
     out_dir: Path | None = None,

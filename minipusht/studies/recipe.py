@@ -6,8 +6,9 @@
 
 Every run starts from ``BASE`` (the ``TrainConfig`` default before this search) and changes one
 knob. While it trains it is paused at ``CURVE_POINTS`` evenly spaced steps and its current
-weights (the averaged ones under EMA) are scored in closed loop on the 100 evaluation states
-(``evaluate(policy, 100, seed=0)``), so every run is a learning curve of score (the paper's
+weights (the averaged ones under EMA) are scored in closed loop on 100 validation states
+(``data.validation_reset_seeds(0, 100)``: the recipe is chosen on them, so they are never the
+states of a reported number), so every run is a learning curve of score (the paper's
 metric: mean over episodes of the maximum reward ``clip(coverage / 0.95, 0, 1)``) and success
 (coverage > 0.95) against training seconds. Flow's finished runs are also read out at other
 numbers of Euler steps (knob ``nfe``, no training).
@@ -183,9 +184,11 @@ def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,), settings=None) -> list[d
 
 
 def _score(policy, nfe=None) -> dict:
+    from minipusht import data
     from minipusht.policies.evaluation import evaluate  # looked up per call (tests patch it)
 
-    r = evaluate(policy, EPISODES, seed=0, nfe=nfe, progress=False)
+    states = data.validation_reset_seeds(0, EPISODES)  # a choice: never the test states
+    r = evaluate(policy, EPISODES, seed=0, nfe=nfe, reset_seeds=states, progress=False)
     return {
         "score": round(r["score"], 4),
         "success": round(r["success"], 4),

@@ -1,0 +1,76 @@
+"""One numeric path, recorded: one torch thread unless told, and the machine written beside
+every result (``run.txt``) and into every new checkpoint."""
+
+import platform
+
+import torch
+
+from minipusht.policies import zoo
+from toyexp import records
+
+MACHINE_FIELDS = ("cpu", "cpu_capability", "torch_threads", "python", "torch", "numpy", "pymunk")
+
+
+def test_run_txt_records_the_machine(tmp_path):
+    torch.set_num_threads(1)
+    path = records.write_run_txt(tmp_path, ["python", "-m", "x"], "seeds 0")
+    lines = path.read_text().splitlines()
+    assert lines[0] == "python -m x" and lines[2] == "seeds 0"
+    fields = dict(line.split(" ", 1) for line in lines[3:])
+    assert tuple(fields) == MACHINE_FIELDS
+    assert fields["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert fields["torch_threads"] == "1" and fields["torch"] == torch.__version__
+    assert fields["python"] == platform.python_version() and fields["cpu"]
+
+
+def test_a_new_checkpoint_records_the_machine_it_trained_on(tmp_path, monkeypatch):
+    from minipusht import data
+    from minipusht.policies import training
+    from minipusht.policies.chunk import TrainConfig
+
+    monkeypatch.setattr(training, "CACHE_DIR", tmp_path / "cache")
+    monkeypatch.setattr(training, "SHIPPED_DIR", tmp_path / "shipped")
+    path = tmp_path / "demos.npz"
+    data.save(data.collect("deterministic", 1, seed=3, progress=False), path)
+    torch.set_num_threads(1)
+    config = TrainConfig(objective="regression", hidden=16, depth=1, steps=2, batch_size=16)
+    _, meta = training.train(config, path, seed=0, progress=False)
+    _, stored = training.load_checkpoint(meta["path"])
+    assert tuple(stored["machine"]) == MACHINE_FIELDS
+    assert stored["machine"]["torch_threads"] == 1
+    assert stored["machine"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+
+
+def test_commands_run_one_thread_unless_told():
+    from minipusht.__main__ import _threads, build_parser
+
+    parser = build_parser()
+    for argv in (["train"], ["eval", "--checkpoint", "x.pt"], ["zoo"], ["p1"], ["knn"]):
+        assert parser.parse_args(argv).threads == 1, argv
+    torch.set_num_threads(2)
+    try:
+        _threads(parser.parse_args(["train"]))
+        assert torch.get_num_threads() == 1
+        _threads(parser.parse_args(["train", "--threads", "2"]))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)
+
+
+def test_a_lone_missing_policy_trains_on_one_thread_like_the_workers(monkeypatch):
+    """``zoo.prepare`` trains a single missing entry in this process: on one thread, as its
+    workers do, whatever this process runs on; this process's count is restored after."""
+    seen = []
+
+    def fake_train(config, dataset, seed, **kwargs):
+        seen.append(torch.get_num_threads())
+        return None, {"train_seconds": 0.0}
+
+    monkeypatch.setattr(zoo, "train", fake_train)
+    monkeypatch.setattr(zoo, "is_cached", lambda e: False)
+    torch.set_num_threads(2)
+    try:
+        zoo.prepare([zoo.entry("regression", 0)], jobs=2, progress=False)
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)
