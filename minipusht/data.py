@@ -39,9 +39,10 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
 # Tags that keep the seed streams of data collection and evaluation apart (3 is the
 # deterministic study's own reset stream, ``minipusht.studies.deterministic.DET_STREAM``).
-# EVAL_STREAM: the states every study was measured on before the validation / test split.
-DATA_STREAM, EXPERT_STREAM, EVAL_STREAM = 0, 1, 2
-VALIDATION_STREAM, TEST_STREAM, SAMPLING_STREAM = 4, 5, 6
+# VALIDATION_STREAM is the one evaluation stream there was before the test stream: the states
+# the committed recipe search chose the training recipe on.
+DATA_STREAM, EXPERT_STREAM, VALIDATION_STREAM = 0, 1, 2
+TEST_STREAM, SAMPLING_STREAM = 4, 5
 
 
 def stream_seed(stream: int, seed: int, index: int) -> int:
@@ -295,23 +296,17 @@ def default_name(style: str, seed: int, episodes: int) -> str:
     return f"{style}_s{seed}_n{episodes}"
 
 
-def eval_reset_seeds(seed: int, episodes: int) -> list[int]:
-    """The reset seeds of the old evaluation stream, episode 0..episodes-1: the states the
-    recipe was tuned on and the committed closed-loop tables were measured on until they are
-    regenerated on ``test_reset_seeds``."""
-    return [stream_seed(EVAL_STREAM, seed, i) for i in range(episodes)]
-
-
 def validation_reset_seeds(seed: int, episodes: int) -> list[int]:
     """Reset seeds of validation episode 0..episodes-1: the states on which settings are chosen
-    (the recipe search, any best-of); never used for a reported number."""
+    (the recipe search, any best-of); never those of a reported number. Until the test stream
+    existed, every closed-loop table was also measured on them (as ``eval_reset_seeds``)."""
     return [stream_seed(VALIDATION_STREAM, seed, i) for i in range(episodes)]
 
 
 def test_reset_seeds(seed: int, episodes: int) -> list[int]:
     """Reset seeds of test episode 0..episodes-1: the states of every reported closed-loop
-    number (``evaluation.evaluate``'s default), disjoint from the validation, old evaluation and
-    demonstration streams (``tests/test_minipusht_evaluation.py``)."""
+    number (``evaluation.evaluate``'s default), disjoint from the validation and demonstration
+    streams (``tests/test_minipusht_evaluation.py``)."""
     return [stream_seed(TEST_STREAM, seed, i) for i in range(episodes)]
 
 

@@ -14,7 +14,7 @@ def test_expert_succeeds_on_a_handful_of_seeds(style):
     # few fixed seeds per style must therefore all succeed well within the 300-step limit.
     env = gym.make(ENV_ID)
     expert = Expert(style, seed=1)
-    for seed in data.eval_reset_seeds(7, 3):
+    for seed in data.validation_reset_seeds(7, 3):
         episode = run_episode(env, expert, seed=seed)
         assert episode["success"], (style, seed, episode["coverage"].max())
         assert episode["coverage"][-1] > 0.95

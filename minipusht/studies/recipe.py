@@ -7,11 +7,12 @@
 Every run starts from ``BASE`` (the ``TrainConfig`` default before this search) and changes one
 knob. While it trains it is paused at ``CURVE_POINTS`` evenly spaced steps and its current
 weights (the averaged ones under EMA) are scored in closed loop on 100 validation states
-(``data.validation_reset_seeds(0, 100)``: the recipe is chosen on them, so they are never the
-states of a reported number), so every run is a learning curve of score (the paper's
-metric: mean over episodes of the maximum reward ``clip(coverage / 0.95, 0, 1)``) and success
-(coverage > 0.95) against training seconds. Flow's finished runs are also read out at other
-numbers of Euler steps (knob ``nfe``, no training).
+(``data.validation_reset_seeds(0, 100)``, those of every committed run: the recipe is chosen
+on them, so reported numbers use the test states instead), so every run is a learning curve of
+score (the paper's metric: mean over episodes of the maximum reward
+``clip(coverage / 0.95, 0, 1)``) and success (coverage > 0.95) against training seconds.
+Flow's finished runs are also read out at other numbers of Euler steps (knob ``nfe``, no
+training).
 
 Runs already in ``<out>/recipe_runs.csv`` are skipped, so the search resumes across sessions;
 ``recipe.csv`` (the last point of every run), ``recipe.png`` and ``recipe_time.png`` are
