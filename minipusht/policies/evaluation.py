@@ -33,9 +33,11 @@ from minipusht.policies.training import DEFAULT_DATA
 from toyexp.batched import RANDOM_DRAWS, SeedDraws
 
 # Rows per network call in ``evaluate``: fixed, so that a row's float rounding never depends on
-# the batch; prime, so that no other dimension of a draw (horizon 1-32, action 2, observation
-# features) equals it or a multiple of it and ``PerEpisodeDraws`` finds the batch dimension.
-BLOCK = 23
+# the batch; large, since a call of these small networks costs mostly its per-call overhead
+# (a few padded rows are cheaper than more calls); prime, so that no other dimension of a draw
+# (a horizon, the action's 2, an observation width: multiples of 5, 6 or 18) equals it and
+# ``PerEpisodeDraws`` finds the batch dimension.
+BLOCK = 61
 
 
 class PerEpisodeDraws(SeedDraws):
