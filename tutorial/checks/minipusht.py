@@ -5,7 +5,7 @@ import numpy as np
 
 from minipusht import ENV_ID
 from minipusht.policies.chunk import TrainConfig, make_samples
-from minipusht.policies.evaluation import evaluate
+from minipusht.policies.evaluation import BLOCK, evaluate
 
 from .guard import Against, call_without
 
@@ -73,6 +73,25 @@ class _Overshoot:
         return 256.0 + 3.0 * (self._policy.predict(*args, **kwargs) - 256.0)
 
 
+class _Planned:
+    """``policy`` with the network called on ``BLOCK`` rows, the history's padded with copies
+    of its last row, as ``evaluate`` calls it (``evaluation.plan``, which the answer may not
+    reach: a row's float rounding can differ between a batch of one and a block), so that a
+    correct rollout executes exactly the library's actions (``policy`` is deterministic)."""
+
+    def __init__(self, policy):
+        self._policy = policy
+
+    def __getattr__(self, name):
+        return getattr(self._policy, name)
+
+    def predict(self, history, *, nfe=None, noise=None, generator=None):
+        history = np.asarray(history)
+        pad = max(BLOCK - len(history), 0)
+        block = np.concatenate([history, np.repeat(history[-1:], pad, axis=0)])
+        return self._policy.predict(block, nfe=nfe, noise=noise)[: len(history)]
+
+
 def check_rollout(student_rollout, policy) -> None:
     """``student_rollout(policy, env, reset_seed, n_action)`` -> ``(success, steps)`` for one
     closed-loop episode: re-plan every ``n_action`` steps from the last ``n_obs`` states, execute
@@ -83,8 +102,8 @@ def check_rollout(student_rollout, policy) -> None:
     cases = ((policy, 11, 8), (policy, 12, 4), (_Overshoot(policy), 13, 8))
     for planner, reset_seed, n_action in cases:
         env = _Recorder(gym.make(ENV_ID))
-        got = call_without(student_rollout, ROLLOUT, planner, env, reset_seed, n_action,
-                           what="rollout")  # fmt: skip
+        got = call_without(student_rollout, ROLLOUT, _Planned(planner), env, reset_seed,
+                           n_action, what="rollout")  # fmt: skip
         env.close()
         assert isinstance(got, tuple) and len(got) == 2, "return (success, steps)"
         success, steps = bool(got[0]), int(got[1])
