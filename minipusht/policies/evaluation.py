@@ -10,10 +10,10 @@ An episode's result depends on the policy, ``seed``, its initial state and its i
 how many other episodes run beside it: each episode draws its sampling noise from a generator
 of its own (``episode_generators``; ``PerEpisodeDraws`` splits every draw of a batch between
 them), and the network always sees blocks of ``BLOCK`` rows (the active episodes, the last block
-padded), since a CPU matrix product may round a row differently at another batch size. Within
-a block of fixed size the row's position does not change its result (tested by
-``tests/test_minipusht_evaluation.py``, which compares ``evaluate(p, 3)`` with the first 3
-episodes of ``evaluate(p, 7)``).
+padded), since a CPU matrix product may round a row differently at another batch size. A row
+moves within its block as episodes finish; on a block of fixed size its position does not
+change its result (``tests/test_minipusht_evaluation.py`` compares ``evaluate(p, 3)`` with the
+first 3 episodes of ``evaluate(p, 7)``, exactly).
 """
 
 from __future__ import annotations
@@ -111,9 +111,9 @@ def evaluate(
     ``start_states (episodes, 5)`` starts from given states instead (``env.reset_state_of``,
     at rest, the first observation repeated as history); ``first_chunks (episodes, horizon, 2)``
     are executed first, before the policy plans (rollouts that start with a chosen chunk).
-    ``max_steps`` ends episodes early
-    (default: the env's 300-step limit); ``trajectories`` returns every episode's states;
-    ``env_kwargs`` go to ``gym.make`` (e.g. ``{"success_threshold": 0.98}``).
+    ``max_steps`` ends episodes early (default: the env's 300-step limit); ``trajectories``
+    returns every episode's states; ``env_kwargs`` go to ``gym.make`` (e.g.
+    ``{"success_threshold": 0.98}``).
     The default states are the test stream, for reported numbers; a choice of settings passes
     ``reset_seeds=data.validation_reset_seeds(...)`` instead. Every env steps in lock step, so
     the network calls at each re-planning point (every ``n_action`` steps) serve all unfinished
