@@ -37,8 +37,12 @@ from toyexp import files
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
-# Tags that keep the seed streams of data collection and evaluation apart.
-DATA_STREAM, EXPERT_STREAM, EVAL_STREAM = 0, 1, 2
+# Tags that keep the seed streams of data collection and evaluation apart (3 is the
+# deterministic study's own reset stream, ``minipusht.studies.deterministic.DET_STREAM``).
+# VALIDATION_STREAM is the one evaluation stream there was before the test stream: the states
+# the committed recipe search chose the training recipe on.
+DATA_STREAM, EXPERT_STREAM, VALIDATION_STREAM = 0, 1, 2
+TEST_STREAM, SAMPLING_STREAM = 4, 5
 
 
 def stream_seed(stream: int, seed: int, index: int) -> int:
@@ -292,13 +296,22 @@ def default_name(style: str, seed: int, episodes: int) -> str:
     return f"{style}_s{seed}_n{episodes}"
 
 
-def eval_reset_seeds(seed: int, episodes: int) -> list[int]:
-    """The reset seeds of evaluation episode 0..episodes-1 (disjoint from the data streams)."""
-    return [stream_seed(EVAL_STREAM, seed, i) for i in range(episodes)]
+def validation_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of validation episode 0..episodes-1: the states on which settings are chosen
+    (the recipe search, any best-of); never those of a reported number. Until the test stream
+    existed, every closed-loop table was also measured on them (as ``eval_reset_seeds``)."""
+    return [stream_seed(VALIDATION_STREAM, seed, i) for i in range(episodes)]
+
+
+def test_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of test episode 0..episodes-1: the states of every reported closed-loop
+    number (``evaluation.evaluate``'s default), disjoint from the validation and demonstration
+    streams (``tests/test_minipusht_evaluation.py``)."""
+    return [stream_seed(TEST_STREAM, seed, i) for i in range(episodes)]
 
 
 def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: bool = True) -> dict:
-    """The expert's success rate from the evaluation initial states ``eval_reset_seeds(seed)``.
+    """The expert's success rate from the test initial states ``test_reset_seeds(seed)``.
 
     Returns dict with ``success`` (fraction), ``mean_steps``, ``seconds_per_episode``, and
     ``failed_seeds`` (reset seeds of the failures).
@@ -307,7 +320,7 @@ def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: boo
     expert = Expert(style, seed=0)
     successes, steps, failed = 0, [], []
     start = time.perf_counter()
-    seeds = eval_reset_seeds(seed, episodes)
+    seeds = test_reset_seeds(seed, episodes)
     for i, reset_seed in enumerate(tqdm(seeds, desc=f"expert {style}", disable=not progress)):
         expert.reset(seed=stream_seed(EXPERT_STREAM, seed, i))
         episode = run_episode(env, expert, seed=reset_seed)

@@ -150,7 +150,10 @@ class Study:
                             help="policies trained at once (processes; 2 cores)")  # fmt: skip
         if self.episodes is not None:
             parser.add_argument(
-                "--episodes", type=int, default=self.episodes, help="closed-loop episodes"
+                "--episodes",
+                type=int,
+                default=self.episodes,
+                help="closed-loop episodes (on the test states)",
             )
 
 

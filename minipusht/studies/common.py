@@ -30,8 +30,8 @@ def n_action(policy: Policy) -> int:
 
 def rollout(policy: Policy, episodes: int, **kwargs) -> dict:
     """``evaluation.evaluate`` (looked up per call, so that tests can patch it) re-planning
-    every ``n_action(policy)`` steps; on the P1 evaluation states (``seed=0``) without a
-    progress bar unless ``kwargs`` say otherwise."""
+    every ``n_action(policy)`` steps; on the test states (``seed=0``: ``data.test_reset_seeds``)
+    without a progress bar unless ``kwargs`` say otherwise."""
     from minipusht.policies import evaluation
 
     kwargs = {"seed": 0, "progress": False} | kwargs
@@ -39,7 +39,7 @@ def rollout(policy: Policy, episodes: int, **kwargs) -> dict:
 
 
 def closed_loop(policy: Policy, episodes: int, **kwargs) -> dict:
-    """Success (with its binomial s.e.) and mean max score over the P1 evaluation states."""
+    """Success (with its binomial s.e.) and mean max score over the test states."""
     return report.outcome(rollout(policy, episodes, **kwargs), episodes)
 
 

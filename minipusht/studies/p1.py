@@ -5,8 +5,9 @@
 
 Every policy: the default ``TrainConfig`` (the training recipe of ``python -m minipusht recipe``:
 history 2, chunk 16, execute 8, see its docstring) on the shipped deterministic demonstrations;
-100 evaluation episodes from the same 100 initial states (``data.eval_reset_seeds(0, 100)``) for
-every policy, so that differences come from the policies, not from the draw of initial states.
+``EPISODES`` evaluation episodes from the same initial states, the test stream
+(``data.test_reset_seeds(0, EPISODES)``, never used to choose a setting), for every policy, so
+that differences come from the policies, not from the draw of initial states.
 Flow is sampled with 9 Euler steps from Gaussian noise (its default), the others with their
 defaults. Writes to ``--out`` (``outputs/minipusht/p1`` unless told):
 ``p1_runs.csv`` (one row per policy), ``p1_summary.csv`` (mean and sample std over seeds),
@@ -36,6 +37,7 @@ from minipusht.studies import Option, Study, common
 from toyexp.cli import count
 
 OBJECTIVES = zoo.P1_OBJECTIVES
+EPISODES = 200  # per policy: the headline table
 NFE = {"flow": 9}
 FRAME_EVERY = 2  # env steps between the recorded frames of the figures
 # Appendix state-based Push-T table of the paper: (best range, average range) of its Push-T
@@ -180,6 +182,7 @@ STUDY = Study(
     ),
     seeds=(0, 1, 2),
     jobs=1,
+    episodes=EPISODES,
     options=(
         Option("data", DEFAULT_DATA),
         Option("steps", None, "override TrainConfig.steps", type=count(1)),

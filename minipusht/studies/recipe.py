@@ -6,11 +6,13 @@
 
 Every run starts from ``BASE`` (the ``TrainConfig`` default before this search) and changes one
 knob. While it trains it is paused at ``CURVE_POINTS`` evenly spaced steps and its current
-weights (the averaged ones under EMA) are scored in closed loop on the 100 evaluation states
-(``evaluate(policy, 100, seed=0)``), so every run is a learning curve of score (the paper's
-metric: mean over episodes of the maximum reward ``clip(coverage / 0.95, 0, 1)``) and success
-(coverage > 0.95) against training seconds. Flow's finished runs are also read out at other
-numbers of Euler steps (knob ``nfe``, no training).
+weights (the averaged ones under EMA) are scored in closed loop on 100 validation states
+(``data.validation_reset_seeds(0, 100)``, those of every committed run: the recipe is chosen
+on them, so reported numbers use the test states instead), so every run is a learning curve of
+score (the paper's metric: mean over episodes of the maximum reward
+``clip(coverage / 0.95, 0, 1)``) and success (coverage > 0.95) against training seconds.
+Flow's finished runs are also read out at other numbers of Euler steps (knob ``nfe``, no
+training).
 
 Runs already in ``<out>/recipe_runs.csv`` are skipped, so the search resumes across sessions;
 ``recipe.csv`` (the last point of every run), ``recipe.png`` and ``recipe_time.png`` are
@@ -174,7 +176,10 @@ def runs(knobs=None, objectives=OBJECTIVES, seeds=(0,), settings=None) -> list[d
 
 
 def _score(policy, nfe=None) -> dict:
-    r = common.rollout(policy, EPISODES, nfe=nfe)
+    from minipusht import data
+
+    states = data.validation_reset_seeds(0, EPISODES)  # a choice: never the test states
+    r = common.rollout(policy, EPISODES, nfe=nfe, reset_seeds=states)
     return {
         "score": round(r["score"], 4),
         "success": round(r["success"], 4),
