@@ -37,15 +37,12 @@ NETWORKS = (
 
 
 def machine() -> str:
-    """The CPU's model name (``/proc/cpuinfo``, where there is one) and PyTorch's CPU
-    capability, the kernel family its operators dispatch to (``AVX2``, ``AVX512``, ...)."""
-    name = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as info:
-            name = next(line.split(":", 1)[1].strip() for line in info if "model name" in line)
-    except (OSError, StopIteration):
-        pass
-    return f"{name}, PyTorch CPU capability {torch.backends.cpu.get_cpu_capability()}"
+    """The CPU's model name and PyTorch's CPU capability, the kernel family its operators
+    dispatch to (``AVX2``, ``AVX512``, ...): ``toyexp.records.machine()``'s first two fields."""
+    from toyexp.records import machine as recorded
+
+    made_on = recorded()
+    return f"{made_on['cpu']}, PyTorch CPU capability {made_on['cpu_capability']}"
 
 
 def _net_name(config) -> str:
