@@ -47,18 +47,11 @@ def _expert(args: argparse.Namespace) -> None:
 
 
 def _threads(args: argparse.Namespace) -> None:
-    """``--threads`` for this process; ``--device`` for every training here and in the worker
-    processes this command starts (``$TRAINING_DEVICE``, read by ``training.train``)."""
-    import os
-
+    """``--threads`` for this process."""
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    if getattr(args, "device", None):
-        from minipusht.policies.training import DEVICE_VARIABLE, training_device
-
-        os.environ[DEVICE_VARIABLE] = str(training_device(args.device))
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -162,11 +155,21 @@ def _zoo(args: argparse.Namespace) -> None:
               f"{hours:.1f} h of training (each timed beside the jobs running then)")  # fmt: skip
         return
     _threads(args)
-    zoo.prepare(entries, args.jobs, progress=not args.quiet)
+    zoo.prepare(entries, args.jobs, progress=not args.quiet, device=args.device)
     print(f"all {len(entries)} policies of {', '.join(names)} are trained")
     if args.ship:
         zoo.ship(entries)
         print(f"shipped in {zoo.SHIPPED_DIR} (float16)")
+
+
+def _device(text: str) -> str:
+    """An argparse ``type``: a device this machine has (``toyexp.train.training_device``)."""
+    from toyexp.train import training_device
+
+    try:
+        return str(training_device(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 # Studies that train inside their own tasks (their checkpoints and curves would stay on the
@@ -178,12 +181,6 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     """``--threads`` and ``--quiet``, shared by the commands that train or evaluate policies."""
     p.add_argument("--threads", type=cli.count(1), default=None, help="torch threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument(
-        "--device",
-        default=None,
-        help="where policies train: cpu (default) or cuda where available; evaluation stays on "
-        "the CPU",
-    )
 
 
 def _add_study(sub, name: str) -> None:
@@ -322,6 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="copy their checkpoints into minipusht/checkpoints/ (all shipped ones within "
         "minipusht.policies.zoo.SHIP_LIMIT_MB)",
+    )
+    p.add_argument(
+        "--device",
+        type=_device,
+        default="cpu",
+        help="where the missing policies train: cpu (default) or cuda where available (not part "
+        "of their cache key; the studies then evaluate them on the CPU)",
     )
     _add_run_options(p)
     cluster.add_scheduler_option(p)

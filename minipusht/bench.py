@@ -127,8 +127,16 @@ def _timed(fn) -> float:
     return time.perf_counter() - start
 
 
+def _optim(config, steps: int):
+    """The optimisation timed for ``config``: its batch, rate and precision for ``steps``."""
+    from toyexp.train import OptimConfig
+
+    return OptimConfig(steps=steps, batch_size=config.batch_size, lr=config.lr,
+                       precision=config.precision)  # fmt: skip
+
+
 def _random_run(config) -> tuple:
-    """(obs, act, net, fit keyword arguments) for timing ``config``'s training: 20k rows of
+    """(data, net, fit keyword arguments) for timing ``config``'s training: 20k rows of
     random data of the Push-T shapes and a freshly initialised network (seeded)."""
     import torch
 
@@ -139,8 +147,7 @@ def _random_run(config) -> tuple:
     act = torch.randn(20_000, config.horizon, 2, generator=gen)
     torch.manual_seed(0)
     net = ChunkPolicy.build_net(config)
-    kw = {"batch_size": config.batch_size, "lr": config.lr, "seed": 0, "progress": False}
-    return obs, act, net, kw
+    return (obs, act), net, {"seed": 0, "progress": False}
 
 
 def training_roofline(steps: int = 200) -> list[dict]:
@@ -164,10 +171,10 @@ def training_roofline(steps: int = 200) -> list[dict]:
             {"arch": "unet", "hidden": 16, "depth": 2, "precision": "bf16"},
         ):
             config = replace(TrainConfig(objective=objective), **changes)
-            obs, act, net, kw = _random_run(config)
-            kw["precision"] = config.precision
-            fit(objective, net, obs, act, steps=20, **kw)  # warm-up
-            seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+            data, net, kw = _random_run(config)
+            fit(objective, net, data, _optim(config, 20), **kw)  # warm-up
+            timed = _optim(config, steps)
+            seconds = _timed(lambda: fit(objective, net, data, timed, **kw))  # noqa: B023
             flop = flop_per_step(config)
             out.append({
                 "network": f"{objective} {_net_name(config)} {config.precision}",
@@ -193,13 +200,14 @@ def shortcut_costs(steps: int = 200) -> list[dict]:
     per_run, full = {}, TrainConfig().steps
     for objective in ("mip", "flow", "ctm", "lmd", "meanflow"):
         config = TrainConfig(objective=objective)
-        obs, act, net, kw = _random_run(config)
-        teacher = getattr(objectives.get(objective), "TEACHER", None)
+        data, net, kw = _random_run(config)
+        teacher = objectives.declared(objectives.get(objective), "TEACHER")
         if teacher is not None:  # an untrained flow costs what a trained one does
             flow = ChunkPolicy.build_net(replace(config, objective=teacher))
             kw["teacher"] = flow.requires_grad_(False)
-        fit(objective, net, obs, act, steps=10, **kw)  # warm-up
-        seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+        fit(objective, net, data, _optim(config, 10), **kw)  # warm-up
+        timed = _optim(config, steps)
+        seconds = _timed(lambda: fit(objective, net, data, timed, **kw))  # noqa: B023
         per_run[objective] = (seconds * full / steps, teacher)
     out = []
     for objective, (own, teacher) in per_run.items():
@@ -221,9 +229,10 @@ def _fit_rate(changes: dict, threads: int, steps: int) -> float:
 
     torch.set_num_threads(threads)
     config = replace(TrainConfig(objective="regression"), **changes)
-    obs, act, net, kw = _random_run(config)
-    fit("regression", net, obs, act, steps=20, **kw)  # warm-up
-    return steps / _timed(lambda: fit("regression", net, obs, act, steps=steps, **kw))
+    data, net, kw = _random_run(config)
+    fit("regression", net, data, _optim(config, 20), **kw)  # warm-up
+    timed = _optim(config, steps)
+    return steps / _timed(lambda: fit("regression", net, data, timed, **kw))
 
 
 def threads_versus_jobs(steps: int = 400) -> list[dict]:

@@ -6,10 +6,11 @@ with stored float64 weights, a fixed batch, flat ``(B, 4)`` and chunked ``(B, 4,
 and wrote to ``tests/data/authors_reference.npz`` every random number their code drew, their
 loss, its gradient with respect to every parameter, and their sampler outputs. Here the same
 inputs and the same draws go through our objectives (``replay``; a conversion may rearrange the
-draws, e.g. their two uniforms into our (2, B) time pair). Each result must equal theirs to a
-relative 1e-6, directly or after the one conversion in ``CONVERSIONS`` (samplers: ``SAMPLERS``),
-and every conversion's wording must appear in that objective's own docstring, so the docstring
-and this test cannot drift apart.
+draws, e.g. their two uniforms into our (2, B) time pair). Our ``loss`` returns per-sample
+losses, theirs the batch mean: the mean of ours (the one ``toyexp.train.fit`` minimises) is
+compared. Each result must equal theirs to a relative 1e-6, directly or after the one
+conversion in ``CONVERSIONS`` (samplers: ``SAMPLERS``), and every conversion's wording must
+appear in that objective's own docstring, so the docstring and this test cannot drift apart.
 """
 
 import re
@@ -439,7 +440,7 @@ def test_loss_and_gradient(ref, key):
         float(ref["t_star"]),
         float(ref["discrete_dt"]),
     )
-    ours = conversion.convert(c)
+    ours = conversion.convert(c).mean()  # per-sample losses -> the batch mean fit minimises
     assert rel(ours, ref[f"loss/{key}/loss"]) <= TOL
     theirs = ref[f"loss/{key}/grad"]
     if conversion.gradient == "same":
@@ -448,7 +449,7 @@ def test_loss_and_gradient(ref, key):
     # The docstring says their gradient differs from ours (a stop-gradient placed otherwise) ...
     assert rel(gradient(ours, student), theirs) > DIFFERENT
     if conversion.gradient is not None:  # ... and, for CTM, how: ours without it is theirs
-        assert rel(gradient(conversion.gradient(c), student), theirs) <= TOL
+        assert rel(gradient(conversion.gradient(c).mean(), student), theirs) <= TOL
 
 
 def gradient(loss, net) -> torch.Tensor:

@@ -1,5 +1,5 @@
-"""Several seeds trained as one batched model (``train.fit_seeds``) end where separate ``fit``
-runs end, per seed; and the fused optimiser is the same update."""
+"""Several seeds trained as one batched model (``train.fit_seeds``) end bit for bit where
+separate ``fit`` runs end, per seed: one numeric path, whatever the batch of seeds."""
 
 from dataclasses import replace
 
@@ -11,48 +11,83 @@ from toyexp import batched, nets, objectives, train
 SEEDS = [3, 4, 5]
 # Every option that touches the update: EMA with warm-up, AdamW, a schedule with warm-up, and
 # a clip small enough to act at every step (it is per seed in the batched model).
-OPTIONS = dict(steps=15, batch_size=16, lr=1e-3, ema=0.9, ema_warmup=True, weight_decay=1e-4,
-               lr_schedule="cosine", warmup=0.2, grad_clip=0.05, progress=False)  # fmt: skip
-# Batched and separate matmuls round differently (~1e-7 relative per operation); over 15 steps
-# that stays far below 1e-5, while a wrong draw or a shared gradient moves weights by ~1e-3.
-ATOL = 1e-5
+CONFIG = train.OptimConfig(
+    steps=15, batch_size=16, lr=1e-3, ema=0.9, ema_warmup=True, weight_decay=1e-4,
+    lr_schedule="cosine", warmup=0.2, grad_clip=0.05,
+)  # fmt: skip
 
 
-def build(name: str, seed: int, act_shape=(3, 2)) -> nets.ConditionalMLP:
+def build(name: str, seed: int, act_shape=(3, 2), obs_dim: int = 2) -> nets.ConditionalMLP:
     torch.manual_seed(seed)
-    extra = getattr(objectives.get(name), "OBS_EXTRA", 0)
-    return nets.ConditionalMLP(2 + extra, act_shape, hidden=16, depth=2)
+    extra = objectives.declared(objectives.get(name), "OBS_EXTRA")
+    return nets.ConditionalMLP(obs_dim + extra, act_shape, hidden=16, depth=2)
 
 
-def datasets(n: int = 40):
+def datasets(n: int = 40, obs_dim: int = 2, act_shape=(3, 2)):
     gen = torch.Generator().manual_seed(0)
-    return [(torch.randn(n, 2, generator=gen), torch.randn(n, 3, 2, generator=gen)) for _ in SEEDS]
+    return [(torch.randn(n, obs_dim, generator=gen), torch.randn(n, *act_shape, generator=gen))
+            for _ in SEEDS]  # fmt: skip
+
+
+def same_bytes(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    """Whether two networks' weights are equal byte for byte."""
+    pairs = zip(a.state_dict().values(), b.state_dict().values(), strict=True)
+    return all(p.numpy().tobytes() == q.numpy().tobytes() for p, q in pairs)
 
 
 @pytest.mark.parametrize("name", ["regression", "flow", "mip", "tsd", "mip_obs", "ctm", "meanflow"])
 def test_batched_seeds_equal_separate_runs(name):
     data = datasets()
     teachers = None
-    if getattr(objectives.get(name), "TEACHER", None):
+    if objectives.declared(objectives.get(name), "TEACHER"):
         teachers = [build("flow", 100 + s).requires_grad_(False) for s in SEEDS]
     separate = []
-    for k, ((obs, act), seed) in enumerate(zip(data, SEEDS, strict=True)):
+    for k, (d, seed) in enumerate(zip(data, SEEDS, strict=True)):
         net = build(name, seed)
         extra = {"teacher": teachers[k]} if teachers else {}
-        separate.append((train.fit(name, net, obs, act, seed=seed, **OPTIONS, **extra), net))
+        separate.append((train.fit(name, net, d, CONFIG, seed=seed, progress=False, **extra), net))
     together = [build(name, s) for s in SEEDS]
     extra = {"teacher": teachers} if teachers else {}
-    histories = train.fit_seeds(name, together, [d[0] for d in data], [d[1] for d in data],
-                                seeds=SEEDS, **OPTIONS, **extra)  # fmt: skip
+    histories = train.fit_seeds(name, together, data, CONFIG, seeds=SEEDS, progress=False,
+                                **extra)  # fmt: skip
     for (history, net), batched_history, batched_net in zip(
         separate, histories, together, strict=True
     ):
-        torch.testing.assert_close(torch.tensor(batched_history), torch.tensor(history),
-                                   atol=ATOL, rtol=1e-5)  # fmt: skip
-        for p, q in zip(net.state_dict().values(), batched_net.state_dict().values(), strict=True):
-            torch.testing.assert_close(q, p, atol=ATOL, rtol=0)
+        assert batched_history == history
+        assert same_bytes(net, batched_net)
     # The seeds really differ: a batched model that shared one seed's noise would not pass above.
     assert histories[0] != histories[1]
+
+
+@pytest.mark.parametrize("name", ["regression", "mip"])
+def test_a_toy_network_alone_and_among_its_seeds_is_bit_identical(name):
+    """The toy shapes (1 -> 1: a one-wide output layer, where a batched matmul picks another
+    kernel by the number of seeds) and a clip that acts: ``fit``, ``fit_seeds`` with K = 1 and
+    seed 0 of ``fit_seeds`` with K = 3 give the same weights, byte for byte, after 40 steps."""
+    config = replace(CONFIG, steps=40, batch_size=32, grad_clip=0.5)
+    data = datasets(100, obs_dim=1, act_shape=(1,))
+    alone = build(name, 0, (1,), 1)
+    train.fit(name, alone, data[0], config, seed=0, progress=False)
+    one = build(name, 0, (1,), 1)
+    train.fit_seeds(name, [one], data[:1], config, seeds=[0], progress=False)
+    three = [build(name, s, (1,), 1) for s in (0, 1, 2)]
+    train.fit_seeds(name, three, data, config, seeds=[0, 1, 2], progress=False)
+    assert same_bytes(alone, one), "fit and fit_seeds (K = 1) differ"
+    assert same_bytes(one, three[0]), "seed 0 alone and among 3 seeds differ"
+
+
+def test_an_objective_whose_loss_is_not_per_sample_is_refused():
+    """The contract: ``loss`` returns ``(B,)``; a batch mean is named as the fault."""
+    import types
+
+    module = types.ModuleType("scalar")
+    module.NAME = "scalar"
+    module.loss = lambda net, obs, act, generator=None: (
+        objectives.get("regression").loss(net, obs, act).mean()
+    )
+    data = datasets()[0]
+    with pytest.raises(ValueError, match=r"scalar: loss must return the per-sample losses"):
+        train.fit(module, build("regression", 0), data, CONFIG, seed=0, progress=False)
 
 
 def test_a_draw_without_a_batch_dimension_and_unstackable_layers_are_refused():
@@ -72,24 +107,10 @@ def test_a_draw_without_a_batch_dimension_and_unstackable_layers_are_refused():
         batched.stack_networks([torch.nn.Sequential(torch.nn.Conv1d(2, 2, 3)) for _ in SEEDS])
 
 
-def test_fused_adam_is_the_same_update_and_deterministic():
-    obs, act = datasets()[0]
-    runs = []
-    for fused in (False, True, True):
-        net = build("mip", 0)
-        history = train.fit("mip", net, obs, act, seed=0, fused=fused, **OPTIONS)
-        runs.append((history, [p.detach().clone() for p in net.parameters()]))
-    (foreach, w0), (fused, w1), (again, w2) = runs
-    assert fused == again and all(torch.equal(a, b) for a, b in zip(w1, w2, strict=True))
-    torch.testing.assert_close(torch.tensor(fused), torch.tensor(foreach), atol=ATOL, rtol=1e-5)
-    for a, b in zip(w0, w1, strict=True):
-        torch.testing.assert_close(b, a, atol=ATOL, rtol=0)
-
-
 def test_the_toy_runner_trains_seeds_together_as_it_would_alone():
     """``python -m toyexp`` trains the seeds of a narrow network together (``run_seeds``): each
-    seed's metrics are those of the network ``run_job`` trains alone, and the work units keep
-    every distilled or wide network alone."""
+    seed's metrics are exactly those of the network ``run_job`` trains alone, and the work
+    units keep every distilled or wide network alone."""
     from toyexp import runner
 
     specs = [runner.parse_spec(s) for s in ("mip", "mip@1", "flow@9:zero", "ctm")]
@@ -107,10 +128,7 @@ def test_the_toy_runner_trains_seeds_together_as_it_would_alone():
         alone = runner.run_job(job)
         assert [r["seed"] for r in result["rows"]] == [job.seed] * 2
         for row, ref in zip(result["rows"], alone["rows"], strict=True):
-            # fit_seeds and the fused update round differently from fit (~1e-6 after 20
-            # steps, test_batched_seeds_equal_separate_runs); another seed's network differs
-            # by ~1e-1.
-            assert row["l2"] == pytest.approx(ref["l2"], rel=1e-4), (job.seed, row["objective"])
+            assert row["l2"] == ref["l2"], (job.seed, row["objective"])  # one numeric path
     with pytest.raises(ValueError, match="only in their seed"):
         runner.run_seeds((mip[0], replace(mip[1], cond="concat")))
 

@@ -6,9 +6,9 @@ import copy
 import pytest
 import torch
 
-from minipusht.policies.chunk import ADDED_FIELDS, PRESETS, TrainConfig
+from minipusht.policies.chunk import PRESETS, TrainConfig
 from minipusht.policies.training import cache_key
-from toyexp import nets, train
+from toyexp import batched, nets, train
 
 H, A = 4, 2
 
@@ -25,9 +25,13 @@ def _net(dtype=torch.float64):
     return nets.ConditionalMLP(3, (H, A), hidden=8, depth=1).to(dtype)
 
 
+def _config(steps=5, **kwargs) -> train.OptimConfig:
+    return train.OptimConfig(steps=steps, batch_size=8, lr=1e-2, **kwargs)
+
+
 def _fit(net, obs, act, objective="mip", steps=5, **kwargs):
-    return train.fit(objective, net, obs, act, steps=steps, batch_size=8, lr=1e-2, seed=1,
-                     progress=False, **kwargs)  # fmt: skip
+    return train.fit(objective, net, (obs, act), _config(steps, **kwargs), seed=1,
+                     progress=False)  # fmt: skip
 
 
 @pytest.mark.parametrize("objective", ["regression", "flow", "mip"])
@@ -37,10 +41,9 @@ def test_horizon_mean_is_the_summed_loss_over_the_chunk_length(objective):
     averaged = _fit(_net(), obs, act, objective, steps=1, loss_reduction="horizon_mean")
     # the same network, batch and noise: one division by H apart (float64 rounding)
     assert averaged[0] == pytest.approx(summed[0] / H, rel=1e-12)
-    (seeds,) = train.fit_seeds(objective, [_net()], [obs], [act], seeds=[1], steps=1,
-                               batch_size=8, lr=1e-2, progress=False,
-                               loss_reduction="horizon_mean")  # fmt: skip
-    assert seeds[0] == pytest.approx(summed[0] / H, rel=1e-9)  # the batched path's rounding
+    config = _config(1, loss_reduction="horizon_mean")
+    (seeds,) = train.fit_seeds(objective, [_net()], [(obs, act)], config, seeds=[1], progress=False)
+    assert seeds == averaged  # fit trains this network through the same batched path
     flat = act[:, 0]
     net = nets.ConditionalMLP(3, A, hidden=8, depth=1).double()
     twin = copy.deepcopy(net)
@@ -62,6 +65,7 @@ def test_loss_scale_acts_before_the_clipping(monkeypatch):
         return norm
 
     monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", recording_clip)
+    monkeypatch.setattr(batched, "can_stack", lambda net: False)  # the plain path's clip
     obs, act = _data()
     _fit(_net(), obs, act, steps=1, grad_clip=1e9)
     _fit(_net(), obs, act, steps=1, grad_clip=1e9, loss_scale=10.0)
@@ -79,10 +83,11 @@ def test_bad_loss_options_name_the_valid_ones():
 def test_the_paper_preset_takes_the_authors_loss_convention_and_defaults_keep_keys():
     paper = TrainConfig(**PRESETS["paper"])
     assert (paper.loss_reduction, paper.loss_scale, paper.grad_clip) == ("horizon_mean", 0.1, 10.0)
-    assert paper.fit_kwargs()["loss_reduction"] == "horizon_mean"
-    # the new fields at their defaults leave every existing checkpoint's cache key as it was
-    assert ADDED_FIELDS["loss_reduction"] == TrainConfig.loss_reduction
-    assert ADDED_FIELDS["loss_scale"] == TrainConfig.loss_scale
+    assert paper.optim().loss_reduction == "horizon_mean"
+    # the fields at their defaults leave every existing checkpoint's cache key as it was
+    fields = TrainConfig.__dataclass_fields__
+    assert TrainConfig.unkeyed(fields["loss_reduction"]) == TrainConfig.loss_reduction
+    assert TrainConfig.unkeyed(fields["loss_scale"]) == TrainConfig.loss_scale
     base = TrainConfig(steps=10)
     assert cache_key(base, "d" * 64, 0) != cache_key(
         TrainConfig(steps=10, loss_reduction="horizon_mean"), "d" * 64, 0

@@ -154,27 +154,23 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--sequential",
         action="store_true",
-        help="train every network alone with Adam's foreach update, the trainer the committed "
-        "results other than toyexp/results/default/ were made with (default: the seeds of each "
-        "network up to 64 wide train together, train.fit_seeds, and every network with Adam's "
-        "fused update: faster, and equal to float rounding at first, though over a thousand "
-        "steps rounding, like any change of its size, draws another sample of the seed-to-seed "
-        "scatter, see python -m toyexp.bench --rounding; --shortcuts, whose training times "
-        "compare networks, always trains them alone)",
+        help="train every network alone (default: the seeds of each network up to 64 wide "
+        "train together, train.fit_seeds, which gives the same networks bit for bit in less "
+        "time; --shortcuts, whose training times compare networks, always trains them alone)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     cluster.add_scheduler_option(parser)
     parser.add_argument(
         "--device",
-        default=None,
-        help="where the networks train and sample: cpu (default) or cuda where available",
+        default="cpu",
+        help=train.OptimConfig.__dataclass_fields__["device"].metadata["help"]
+        + " (default: cpu); they sample there too",
     )
     args = parser.parse_args(argv)
-    if args.device is not None:
-        try:
-            args.device = str(train.training_device(args.device))
-        except ValueError as error:
-            parser.error(str(error))
+    try:
+        args.device = str(train.training_device(args.device))
+    except ValueError as error:
+        parser.error(str(error))
     if args.task is None:
         args.task = list(FULL_TASKS) if args.full else ["all"]
         args.task = list(SHORTCUT_TASKS) if args.shortcuts else args.task
@@ -194,13 +190,13 @@ def execute(
 ) -> list[dict]:
     """Run ``jobs`` (in ``workers`` processes when > 1, ``toyexp.sweep``) with a progress bar;
     ``timed``: warm each process up first (``warm_up``) and train every network alone, for
-    training times that compare; ``sequential``: every network alone with Adam's ``foreach``
-    update (else seeds together where ``runner.network_groups`` says, and the fused update)."""
+    training times that compare; ``sequential``: every network alone (else seeds together where
+    ``runner.network_groups`` says; the same networks either way)."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)
     setup = functools.partial(warm_up, jobs) if timed else None
     alone = timed or sequential
     groups = network_groups(jobs, batch_seeds=not alone)
-    run = functools.partial(_indexed, functools.partial(run_group_portable, fused=not sequential))
+    run = functools.partial(_indexed, run_group_portable)
     done = {}
     for index, group in sweep.run(run, enumerate(groups), workers, ordered=False, setup=setup):
         done[index] = group
@@ -355,7 +351,8 @@ def cli_jobs(args: argparse.Namespace) -> list:
     """The networks the command trains for ``args`` (``parse_args``'s), one ``runner.Job``
     each, longest first."""
     return make_jobs(args.task, args.objectives, seeds=args.seeds, steps=args.steps,
-                     conds=args.conds, losses=args.losses, full=args.full)  # fmt: skip
+                     conds=args.conds, losses=args.losses, full=args.full,
+                     device=args.device)  # fmt: skip
 
 
 def main(argv=None) -> None:
@@ -372,8 +369,6 @@ def _main(args: argparse.Namespace, argv) -> None:
 
 def _run(args: argparse.Namespace, argv) -> None:
     torch.set_num_threads(1)  # tiny networks: one thread each is fastest and never contends
-    if args.device is not None:  # read by every training process (toyexp.train.training_device)
-        os.environ[train.DEVICE_VARIABLE] = args.device
     start = time.perf_counter()
     jobs = cli_jobs(args)
     results = execute(

@@ -5,8 +5,8 @@ Python and kernel-launch overhead. K networks of the same shape, one per seed, t
 cost far less than K runs, and each seed's run stays the one ``fit`` would have made:
 
 - ``stack_networks``: one network of the shared protocol, ``net(obs, x, t)`` on ``K * B`` rows,
-  in which rows ``k*B .. (k+1)*B - 1`` go through network k's weights: each linear layer a
-  batched matmul over the K weight matrices, each layer norm with its K affines. The network's
+  in which rows ``k*B .. (k+1)*B - 1`` go through network k's weights: each linear layer K
+  matmuls, one per weight matrix, each layer norm with its K affines. The network's
   own ``forward`` runs unchanged, with as many Python-side operations as one network has, which
   is where the time of a small network goes. (``torch.vmap`` over ``functional_call`` does the
   same for any network, but its own overhead made 3 seeds cost what 3 runs do.)
@@ -15,32 +15,31 @@ cost far less than K runs, and each seed's run stays the one ``fit`` would have 
   ``torch.rand``) by K draws of ``B`` rows from the K seeds' own generators, concatenated along
   the batch dimension. Seed k's rows get the numbers its own ``fit`` would draw, in the same
   order, since each generator sees only its own seed's draws.
-- ``per_seed_errors``: the objective's loss reduction (``objectives._common.error``, the batch
-  mean) swapped for one returning the ``(K,)`` per-seed means, so that the loss is the vector of
-  the K seeds' losses and its sum's gradient is each seed's own.
+- the objective's ``loss`` returns per-sample losses ``(K * B,)`` (its contract,
+  ``toyexp.objectives``); ``train.fit_seeds`` views them as ``(K, B)`` and takes each seed's
+  mean, so the loss is the vector of the K seeds' losses and its sum's gradient is each seed's.
 
-Adam, AdamW, the EMA and the learning-rate schedule are elementwise, so stacking changes
-nothing; gradient clipping is applied per seed (``clip_per_seed``). What may differ from K
-separate runs is float rounding in the batched matmuls (tested to a tolerance).
+Adam, AdamW (``foreach``), the EMA and the learning-rate schedule are elementwise, and each
+seed's slice of a batched matmul, layer norm or reduction is computed as it would be alone, so
+stacking changes nothing; gradient clipping is applied per seed (``clip_per_seed``). ``fit``
+itself trains a network that stacks as a stack of one, so that one seed alone and among K is
+bit for bit the same run (``tests/test_batched.py``).
 """
 
 from __future__ import annotations
 
 import copy
-from contextlib import contextmanager
 
 import torch
 from torch import nn
 from torch.overrides import TorchFunctionMode
-
-from .objectives import _common
 
 RANDOM_DRAWS = (torch.randn, torch.rand)
 
 
 class StackedLinear(nn.Module):
     """K ``nn.Linear`` layers of one shape as one: rows ``k*B .. (k+1)*B - 1`` of the input go
-    through layer k (one batched matmul, ``torch.baddbmm``)."""
+    through layer k."""
 
     def __init__(self, layers: list[nn.Linear]) -> None:
         super().__init__()
@@ -52,10 +51,12 @@ class StackedLinear(nn.Module):
         self.bias = nn.Parameter(torch.stack(bias))  # (K, out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        rows = x.shape[0]
-        xk = x.reshape(self.k, rows // self.k, x.shape[1])
-        out = torch.baddbmm(self.bias[:, None, :], xk, self.weight.transpose(1, 2))
-        return out.reshape(rows, -1)
+        # One ``linear`` (addmm) per network, not one ``baddbmm``: the batched kernel picks its
+        # algorithm by K and shape (a 1-wide output, say), so a seed's rows would not be
+        # computed as they are alone; per network they are, bit for bit.
+        xk = x.reshape(self.k, x.shape[0] // self.k, x.shape[1])
+        return torch.cat([nn.functional.linear(xk[k], self.weight[k], self.bias[k])
+                          for k in range(self.k)])  # fmt: skip
 
 
 class StackedLayerNorm(nn.Module):
@@ -74,6 +75,17 @@ class StackedLayerNorm(nn.Module):
 
 
 STACKED = {nn.Linear: StackedLinear, nn.LayerNorm: StackedLayerNorm}
+
+
+def can_stack(net: nn.Module) -> bool:
+    """Whether ``stack_networks`` takes ``net``: every module with parameters of its own is one
+    of ``STACKED`` and no dropout is active."""
+    for module in net.modules():
+        if isinstance(module, nn.Dropout) and module.p > 0:
+            return False
+        if type(module) not in STACKED and any(True for _ in module.parameters(recurse=False)):
+            return False
+    return True
 
 
 def stack_networks(nets: list[nn.Module]) -> nn.Module:
@@ -134,51 +146,13 @@ class SeedDraws(TorchFunctionMode):
         return torch.cat(draws, dim=dims[0])
 
 
-def per_seed_errors(k: int):
-    """``_common.error`` returning the ``(K,)`` batch means of K equal blocks of rows."""
-
-    def error(pred: torch.Tensor, target: torch.Tensor, norm: str) -> torch.Tensor:
-        if norm not in _common.NORMS:
-            raise ValueError(f"unknown norm {norm!r}; valid norms: {', '.join(_common.NORMS)}")
-        if pred.shape != target.shape:
-            raise ValueError(
-                f"prediction shape {tuple(pred.shape)} != target {tuple(target.shape)}"
-            )
-        diff = pred - target
-        per_sample = (diff.abs() if norm == "l1" else diff.square()).flatten(1).sum(dim=1)
-        return per_sample.view(k, -1).mean(dim=1)
-
-    return error
-
-
-@contextmanager
-def split_by_seed(module, k: int):
-    """Within it, the objective ``module`` (and every objective module it may call) reduces its
-    loss per seed: each ``error`` that is ``_common.error`` is swapped for ``per_seed_errors``."""
-    import sys
-
-    original = _common.error
-    package = __package__ + ".objectives."
-    patched = [mod for name, mod in list(sys.modules.items())
-               if name.startswith(package) and mod is not _common
-               and getattr(mod, "error", None) is original]  # fmt: skip
-    if getattr(module, "error", None) is original and module not in patched:
-        patched.append(module)
-    replacement = per_seed_errors(k)
-    try:
-        for mod in patched:
-            mod.error = replacement
-        yield
-    finally:
-        for mod in patched:
-            mod.error = original
-
-
 def clip_per_seed(params: list[torch.Tensor], max_norm: float) -> None:
     """``torch.nn.utils.clip_grad_norm_`` for each seed's slice of stacked ``params``."""
     grads = [p.grad for p in params if p.grad is not None]
     k = grads[0].shape[0]
-    norms = torch.stack([g.reshape(k, -1).square().sum(dim=1) for g in grads]).sum(dim=0).sqrt()
+    # seed by seed, as ``clip_grad_norm_`` does one network's: a reduction over the K seeds'
+    # slices at once would round each seed's norm by K
+    norms = torch.stack([torch.nn.utils.get_total_norm([g[j] for g in grads]) for j in range(k)])
     coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
     for g in grads:
         g.mul_(coef.view(k, *([1] * (g.dim() - 1))))

@@ -9,17 +9,15 @@ on it; the command prints the 1-minute load average next to them for that reason
 
     python -m toyexp.bench                      # every task, default steps
     python -m toyexp.bench --task lie --steps 200
-    python -m toyexp.bench --batching           # the optimiser and seed-batching options
-    python -m toyexp.bench --rounding           # how far float rounding carries a trained net
+    python -m toyexp.bench --batching           # seeds trained in turn against batched
+    python -m toyexp.bench --rounding           # how far a 1e-6 change carries a trained net
     python -m toyexp.bench --roofline [--full]  # FLOP per step, GFLOP/s against the matmul peak
 
-``--batching`` times instead, in one run, what the trainer offers for small networks: Adam's
-``foreach`` against its ``fused`` update, ``torch.compile`` of the network (C++ code generated
-for this CPU; its first call, which compiles, is timed apart), and 3 seeds trained one after the
-other against 3 seeds trained as one batched model (``train.fit_seeds``), for the default toy
-network (64 wide, batch 50) and the ``--full`` one (256 wide), regression and MIP. Each figure is
-the best of 3 repeats; the ratios are to one seed with ``foreach`` (today's ``fit``) timed in the
-same run.
+``--batching`` times instead, in one run, 3 seeds trained one after the other against 3 seeds
+trained as one batched model (``train.fit_seeds``; the same networks bit for bit), for the
+default toy network (64 wide, batch 50) and the ``--full`` one (256 wide), regression and MIP.
+Each figure is the best of 3 repeats; the ratios are to one seed (``fit``) timed in the same
+run.
 
 ``--roofline`` puts the run against the machine's limit: per network of the default run (or of
 ``--full``), the FLOP of one training step (loss and backward on one batch, counted by
@@ -57,10 +55,8 @@ def _best(fn, repeats: int = 3) -> float:
 
 
 def batching(steps: int = 300) -> list[dict]:
-    """Seconds for ``steps`` steps of: one seed (foreach, fused, and ``torch.compile`` of the
-    network with the fused update: its first call, which compiles, and later calls, which reuse
-    the compiled graphs), 3 seeds one after the other (fused) and 3 seeds batched (foreach,
-    fused); one thread, random data of the sin task's shapes (1 -> 1), the default and the
+    """Seconds for ``steps`` steps of: one seed, 3 seeds one after the other and 3 seeds
+    batched; one thread, random data of the sin task's shapes (1 -> 1), the default and the
     ``--full`` width."""
     seeds, out = [0, 1, 2], []
     gen = torch.Generator().manual_seed(0)
@@ -72,35 +68,24 @@ def batching(steps: int = 300) -> list[dict]:
                 torch.manual_seed(seed)
                 return nets.ConditionalMLP(1, 1, hidden=hidden, depth=3)
 
-            kw = {"steps": steps, "batch_size": 50, "lr": 1e-3, "progress": False}
+            config = train.OptimConfig(steps=steps, batch_size=50, lr=1e-3)
 
-            def one(fused, name=name, build=build, kw=kw):
-                train.fit(name, build(0), *data[0], seed=0, fused=fused, **kw)
+            def one(name=name, build=build, config=config):
+                train.fit(name, build(0), data[0], config, seed=0, progress=False)
 
-            def sequential(name=name, build=build, kw=kw):
-                for (o, a), s in zip(data, seeds, strict=True):
-                    train.fit(name, build(s), o, a, seed=s, fused=True, **kw)
+            def sequential(name=name, build=build, config=config):
+                for d, s in zip(data, seeds, strict=True):
+                    train.fit(name, build(s), d, config, seed=s, progress=False)
 
-            def together(fused, name=name, build=build, kw=kw):
-                train.fit_seeds(name, [build(s) for s in seeds], [d[0] for d in data],
-                                [d[1] for d in data], seeds=seeds, fused=fused, **kw)  # fmt: skip
+            def together(name=name, build=build, config=config):
+                train.fit_seeds(name, [build(s) for s in seeds], data, config, seeds=seeds,
+                                progress=False)  # fmt: skip
 
-            def compiled(name=name, build=build, kw=kw):
-                train.fit(name, torch.compile(build(0)), *data[0], seed=0, fused=True, **kw)
-
-            torch._dynamo.reset()  # the first call compiles; later networks reuse its graphs
-            start = time.perf_counter()
-            compiled()
-            first_call = time.perf_counter() - start
             out.append({
                 "network": f"{name} {hidden}x3, batch 50",
-                "one seed, foreach": _best(lambda: one(False)),  # noqa: B023
-                "one seed, fused": _best(lambda: one(True)),  # noqa: B023
-                "one seed, compiled + fused": _best(compiled),
-                "compiled, first call": first_call,
-                "3 seeds in turn, fused": _best(sequential),
-                "3 seeds batched, foreach": _best(lambda: together(False)),  # noqa: B023
-                "3 seeds batched, fused": _best(lambda: together(True)),  # noqa: B023
+                "one seed": _best(one),
+                "3 seeds in turn": _best(sequential),
+                "3 seeds batched": _best(together),
             })  # fmt: skip
     return out
 
@@ -115,11 +100,10 @@ def matmul_peak_gflops(size: int = 1024, repeats: int = 5, dtype: str = "fp32") 
 
 
 def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
-    """Regression's reconstruction L2 per seed after each of ``steps``, trained four ways that
-    differ only by float rounding: alone with the ``foreach`` update (``--sequential``), alone
-    with the fused one, the seeds together (``run_seeds``, the default runner), and alone with
-    the learning rate scaled by 1 + 1e-6 (a perturbation of the size of rounding, as a yardstick
-    for how chaotic the training itself is)."""
+    """Regression's reconstruction L2 per seed after each of ``steps``, trained three ways:
+    alone (``--sequential``), the seeds together (``run_seeds``, the default runner; the same
+    networks bit for bit), and alone with the learning rate scaled by 1 + 1e-6 (a perturbation
+    of the size of float rounding, as a yardstick for how chaotic the training itself is)."""
     spec, out = runner.parse_spec("regression"), []
     module, data = tasks.get("reconstruction"), runner.task_data("reconstruction", "report")
     for n in steps:
@@ -129,19 +113,19 @@ def rounding(steps=(100, 300, 1000), seeds=(0, 1, 2)) -> list[dict]:
         nudged = []
         for job in jobs:
             net = runner.network(job, objectives.get("regression"))
-            options = runner.fit_options(job)
-            options["lr"] *= 1 + 1e-6
-            train.fit("regression", net, data.train_obs, data.train_act, seed=job.seed, **options)
+            config = runner.optim_config(job)
+            config = replace(config, lr=config.lr * (1 + 1e-6))
+            train.fit("regression", net, (data.train_obs, data.train_act), config, seed=job.seed,
+                      progress=False, norm=job.loss)  # fmt: skip
             pred, _ = runner.predict(spec, net, data, 1, torch.Generator().manual_seed(0))
             nudged.append(module.evaluate(pred, data)["l2"])
         ways = {
-            "alone, foreach": [runner.run_job(job) for job in jobs],
-            "alone, fused": [runner.run_job(job, fused=True) for job in jobs],
-            "seeds together, fused": runner.run_seeds(tuple(jobs)),
+            "alone": [runner.run_job(job) for job in jobs],
+            "seeds together": runner.run_seeds(tuple(jobs)),
         }
         out += [{"steps": n, "trained": way, "l2": [r["rows"][0]["l2"] for r in results]}
                 for way, results in ways.items()]  # fmt: skip
-        out.append({"steps": n, "trained": "alone, foreach, lr x (1 + 1e-6)", "l2": nudged})
+        out.append({"steps": n, "trained": "alone, lr x (1 + 1e-6)", "l2": nudged})
     return out
 
 
@@ -152,7 +136,7 @@ def _flop_per_step(job, name: str, hparams: dict) -> int:
     module, data = objectives.get(name), runner.task_data(job.task, job.config)
     batch = min(job.resolved_config().batch_size, data.train_obs.shape[0])
     extra = {}
-    if getattr(module, "TEACHER", None) is not None:
+    if objectives.declared(module, "TEACHER") is not None:
         teacher = runner.network(job, objectives.get(module.TEACHER)).requires_grad_(False)
         extra = {"teacher": teacher}
     obs, act = data.train_obs[:batch], data.train_act[:batch]
@@ -163,8 +147,8 @@ def _flop_per_step(job, name: str, hparams: dict) -> int:
 def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, int, list[dict]]:
     """``(fp32 matmul peak in GFLOP/s, seeds, one row per network of seed 0)`` for the networks
     ``python -m toyexp`` (or ``--full``) trains: each row has the network, its counted FLOP per
-    step, its run steps, and the steps/s of ``timed_steps`` steps of ``fit`` (fused Adam, as
-    the runner trains it alone), one thread."""
+    step, its run steps, and the steps/s of ``timed_steps`` steps of ``fit`` (as the runner
+    trains it alone), one thread."""
     from .__main__ import cli_jobs, parse_args
 
     args = parse_args(["--full"] if full else [])
@@ -175,11 +159,11 @@ def roofline(full: bool = False, timed_steps: int = 200) -> tuple[float, int, li
     for job in jobs:
         name, hparams = job.specs[0].name, job.specs[0].hparams
         short = replace(job, steps=timed_steps)
-        teacher = getattr(objectives.get(name), "TEACHER", None)
+        teacher = objectives.declared(objectives.get(name), "TEACHER")
         if teacher is not None:
             hparams = {**hparams, "teacher": runner._train(short, teacher, {})[0]}
-        runner._train(replace(job, steps=5), name, hparams, True)  # warm-up
-        seconds = runner._train(short, name, hparams, True)[2]
+        runner._train(replace(job, steps=5), name, hparams)  # warm-up
+        seconds = runner._train(short, name, hparams)[2]
         variant = f"[{job.specs[0].variant}]" if job.specs[0].variant else ""
         config = job.resolved_config()
         rows.append({
@@ -257,13 +241,13 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--seed", type=cli.SEED, default=0, help="seed of the timed networks")
     parser.add_argument(
-        "--batching", action="store_true", help="time the optimiser and seed-batching options"
+        "--batching", action="store_true", help="time seeds trained in turn and batched"
     )
     parser.add_argument(
         "--rounding",
         action="store_true",
-        help="how far float rounding (the fused update, batched seeds) carries a trained toy "
-        "network, against a 1e-6 change of the learning rate",
+        help="a trained toy network alone, among its seeds, and after a 1e-6 change of the "
+        "learning rate",
     )
     parser.add_argument(
         "--roofline",
@@ -295,7 +279,7 @@ def main(argv=None) -> None:
         load = _load_average()
         print(f"{args.steps or 300} steps, one thread, best of 3; 1-minute load {load:.2f}")
         for row in batching(args.steps or 300):
-            base = row["one seed, foreach"]
+            base = row["one seed"]
             cells = [f"{k} {v:5.2f} s ({v / base:4.2f}x)" for k, v in row.items() if k != "network"]
             print(f"{row['network']:26s} " + "; ".join(cells))
         return

@@ -5,11 +5,13 @@ Ctrl-C, SIGTERM and a busy results folder into one line and an exit code.
     parser.add_argument("--jobs", type=cli.JOBS, default=2)
     parser.add_argument("--seeds", type=cli.SEED, nargs="+", default=[0])
     sys.exit(cli.guard(main))
+    cli.add_dataclass_options(parser, OptimConfig)   # one flag per field, from its metadata
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import threading
@@ -66,3 +68,36 @@ def guard(main: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     finally:
         for s, handler in handlers.items():
             signal.signal(s, handler)
+
+
+def _flag_type(f: dataclasses.Field) -> Callable[[str], Any]:
+    """The argparse ``type`` of a dataclass field: its metadata's ``type``, else its default's
+    (a bool reads ``1``/``true``/``yes`` as True)."""
+    kind = f.metadata.get("type") or type(f.default)
+    if kind is bool:
+        return lambda text: text.lower() in ("1", "true", "yes")
+    if kind is type(None):
+        raise TypeError(f"field {f.name} defaults to None: give its type in the metadata")
+    return kind
+
+
+def add_dataclass_options(parser: argparse.ArgumentParser, cls) -> None:
+    """One ``--field-name`` per field of the dataclass ``cls``, its type, choices and help from
+    the field's metadata (``toyexp.train.option``), default None (not given), so that a
+    preset or the dataclass's own default applies: ``dataclass_values`` reads them back."""
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        parser.add_argument(
+            f"--{f.name.replace('_', '-')}",
+            dest=f.name,
+            type=_flag_type(f),
+            choices=meta.get("choices"),
+            default=None,
+            help=f"{meta.get('help') or f.name.replace('_', ' ')} (default: {f.default})",
+        )
+
+
+def dataclass_values(args: argparse.Namespace, cls) -> dict:
+    """The fields of ``cls`` given on the command line (``add_dataclass_options``)."""
+    given = {f.name: getattr(args, f.name, None) for f in dataclasses.fields(cls)}
+    return {name: value for name, value in given.items() if value is not None}

@@ -111,25 +111,14 @@ def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Mod
     network (``TEACHER``) first gets that one, trained the same way and frozen."""
     module = objectives.get(name)
     teacher = {}
-    if getattr(module, "TEACHER", None) is not None:
+    if objectives.declared(module, "TEACHER") is not None:
         flow = _trained(module.TEACHER, {}, obs, act, config, seed)
         teacher = {"teacher": flow.requires_grad_(False)}
     torch.manual_seed(seed)
-    width = 1 + getattr(module, "OBS_EXTRA", 0)  # a flow map also sees its time gap
+    width = 1 + objectives.declared(module, "OBS_EXTRA")  # a flow map also sees its time gap
     net = nets.ConditionalMLP(width, 1, hidden=config.hidden, depth=config.depth)
-    train.fit(
-        name,
-        net,
-        obs,
-        act,
-        steps=config.steps,
-        batch_size=config.batch_size,
-        lr=config.lr,
-        seed=seed,
-        progress=False,
-        **hparams,
-        **teacher,
-    )
+    optim = train.OptimConfig(steps=config.steps, batch_size=config.batch_size, lr=config.lr)
+    train.fit(name, net, (obs, act), optim, seed=seed, progress=False, **hparams, **teacher)
     return net
 
 

@@ -12,9 +12,9 @@ Objective specs: ``name[variant]@nfe:noise``, every part but the name optional.
 
 - ``name`` is a name ``toyexp.objectives.get`` resolves (the paper's ten, the shortcut policies
   ``ctm``, ``lmd``, ``meanflow``, any objective file added to that folder); ``[variant]`` a
-  value of its ``VARIANTS`` (e.g. ``tsd[appendix]``), or ``straight_flow[toy_code]``, the
-  authors' toy code's "straight flow" (``interpolant_input=True``, see
-  ``toyexp/objectives/straight_flow.py``).
+  value of its ``VARIANTS`` (e.g. ``tsd[appendix]``) or a label of its ``NAMED_OPTIONS``
+  (``straight_flow[toy_code]``, the authors' toy code's "straight flow",
+  ``interpolant_input=True``).
 - ``@nfe`` samples with that many function evaluations (``flow@1``, ``mip@1`` = the one-step
   read-out); the objective's default otherwise.
 - ``:noise`` is a sampler noise mode (``flow@9:zero`` integrates from z = 0), or ``mean``: the
@@ -33,12 +33,11 @@ process, so one flow serves as every distilled row's teacher and the flow row), 
 Flow-map objectives (``OBS_EXTRA``) get a network with that many more observation inputs.
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
 
-Two ways to train, one trainer (``toyexp.train``). ``run_job`` trains one network alone.
-``run_seeds`` trains the seeds of one network together (``train.fit_seeds``, Adam's fused update),
-in less time where the network is narrow (``BATCH_SEEDS_UP_TO``): each seed's training is
-``run_job``'s up to float rounding, which long runs on few samples amplify into another draw of
-the seed-to-seed scatter (``python -m toyexp.bench --rounding``). ``network_groups`` decides
-which jobs go together.
+Two ways to train, one trainer and one numeric path (``toyexp.train``). ``run_job`` trains one
+network alone; ``run_seeds`` trains the seeds of one network together (``train.fit_seeds``), in
+less time where the network is narrow (``BATCH_SEEDS_UP_TO``). Each seed's network is bit for
+bit the one ``run_job`` trains, so ``--seeds 0`` and ``--seeds 0 1 2`` give the same seed-0 rows.
+``network_groups`` decides which jobs go together. ``Job.device`` is where the networks train.
 """
 
 import re
@@ -54,9 +53,8 @@ from . import nets, objectives, tasks, train
 CONDS = ("film", "concat")
 LOSSES = ("l2", "l1")
 FULL_SIZE = {"hidden": 256, "depth": 3}
-# Seeds train together up to this width: ``python -m toyexp.bench --batching`` measured 3 seeds
-# batched (fused Adam) at about 0.7x the time of 3 in turn 64 wide, and slower than in turn
-# 256 wide, where this CPU's batched matmuls lose to separate ones (toyexp/results/README.md).
+# Seeds train together up to this width, where batching them saves time and wider it does not
+# (``python -m toyexp.bench --batching`` measures both on the machine at hand).
 BATCH_SEEDS_UP_TO = 64
 # --full defaults: the report's five modes (regression, flow, its "straight flow", MIP, MIP one
 # step) plus the free flow read-out from z = 0, on the configurations 50 samples can resolve
@@ -86,8 +84,6 @@ SHORTCUT_OBJECTIVES = (
     "lmd:zero",
     "meanflow:zero",
 )
-# Named options that are not a ``VARIANTS`` entry of their objective.
-EXTRA_VARIANTS = {("straight_flow", "toy_code"): {"interpolant_input": True}}
 SPEC_PATTERN = re.compile(
     r"^(?P<name>[a-z_][a-z0-9_.]*)(\[(?P<variant>[a-z_]+)\])?(@(?P<nfe>\d+))?(:(?P<noise>[a-z]+))?$"
 )
@@ -108,7 +104,8 @@ class Spec:
         """Keyword arguments for both ``loss`` and ``sample``."""
         if self.variant is None:
             return {}
-        return EXTRA_VARIANTS.get((self.name, self.variant), {"variant": self.variant})
+        named = objectives.declared(objectives.get(self.name), "NAMED_OPTIONS")
+        return named.get(self.variant, {"variant": self.variant})
 
     @property
     def net_key(self) -> tuple[str, str | None]:
@@ -124,7 +121,8 @@ def parse_spec(text: str) -> Spec:
     name, variant, nfe, noise = match.group("name", "variant", "nfe", "noise")
     module = objectives.get(name)  # ValueError naming the valid choices
     if variant is not None:
-        valid = list(getattr(module, "VARIANTS", ())) + [v for n, v in EXTRA_VARIANTS if n == name]
+        named = objectives.declared(module, "NAMED_OPTIONS")
+        valid = [*objectives.declared(module, "VARIANTS"), *named]
         if variant not in valid:
             shown = ", ".join(valid) or "none"
             raise ValueError(f"{name}: unknown variant {variant!r}; valid: {shown}")
@@ -162,6 +160,7 @@ class Job:
     steps: int | None  # None: the configuration's own
     full: bool
     specs: tuple[Spec, ...]
+    device: str = "cpu"  # where the network trains (``train.OptimConfig.device``)
 
     def resolved_config(self) -> tasks.Config:
         """The task configuration with ``--full`` and ``--steps`` applied."""
@@ -173,15 +172,18 @@ class Job:
     @property
     def cost(self) -> float:
         """Relative training cost, to start the longest jobs first."""
-        config = self.resolved_config()
-        passes = 1 if self.specs[0].name in ("regression", "flow", "straight_flow") else 2
-        passes += 1 if getattr(objectives.get(self.specs[0].name), "TEACHER", None) else 0
+        config, module = self.resolved_config(), objectives.get(self.specs[0].name)
+        passes = objectives.declared(module, "TRAIN_PASSES")
+        passes += 1 if objectives.declared(module, "TEACHER") else 0
         return config.steps * passes * config.batch_size * config.hidden
 
 
-def make_jobs(selectors, specs, *, seeds, steps, conds, losses, full: bool) -> list[Job]:
+def make_jobs(
+    selectors, specs, *, seeds, steps, conds, losses, full: bool, device: str = "cpu"
+) -> list[Job]:
     """Every combination, one job per trained network, longest first. Empty ``specs``: each
-    task's own ``OBJECTIVES``; ``conds=None``: each configuration's own ``conds``."""
+    task's own ``OBJECTIVES``; ``conds=None``: each configuration's own ``conds``; ``device``:
+    where they train."""
     jobs = []
     for selector in selectors:
         for task, config in task_configs(selector):
@@ -194,9 +196,8 @@ def make_jobs(selectors, specs, *, seeds, steps, conds, losses, full: bool) -> l
                     for cond in conds or tasks.get(task).CONFIGS[config].conds:
                         for loss in losses:
                             for seed in seeds:
-                                jobs.append(
-                                    Job(task, config, cond, loss, seed, n_steps, full, tuple(group))
-                                )
+                                jobs.append(Job(task, config, cond, loss, seed, n_steps, full,
+                                                tuple(group), device))  # fmt: skip
     return sorted(jobs, key=lambda job: -job.cost)
 
 
@@ -224,48 +225,44 @@ def predict(spec: Spec, net, data: tasks.Data, n_draws: int, generator) -> tuple
 
 def network(job: Job, objective) -> torch.nn.Module:
     """``job``'s untrained network for ``objective``, initialised from ``torch.manual_seed(seed)``
-    on the training device (``$TRAINING_DEVICE``, set by ``--device``, else the CPU)."""
+    (on the CPU; ``train.fit`` moves it to ``job.device``)."""
     config, data = job.resolved_config(), task_data(job.task, job.config)
     torch.manual_seed(job.seed)
     return nets.ConditionalMLP(
-        data.train_obs.shape[1] + getattr(objective, "OBS_EXTRA", 0),
+        data.train_obs.shape[1] + objectives.declared(objective, "OBS_EXTRA"),
         data.act_shape,
         hidden=config.hidden,
         depth=config.depth,
         cond=job.cond,
-    ).to(train.training_device())
+    )
 
 
-def fit_options(job: Job) -> dict:
-    """``fit``'s keyword arguments for ``job``'s budget and loss norm."""
+def optim_config(job: Job) -> train.OptimConfig:
+    """The optimisation of ``job``: its configuration's budget, on its device."""
     config = job.resolved_config()
-    return {"steps": config.steps, "batch_size": config.batch_size, "lr": config.lr,
-            "progress": False, "norm": job.loss}  # fmt: skip
+    return train.OptimConfig(steps=config.steps, batch_size=config.batch_size, lr=config.lr,
+                             device=job.device)  # fmt: skip
 
 
-def _train(job: Job, name: str, hparams: dict, fused: bool = False) -> tuple:
+def _train(job: Job, name: str, hparams: dict) -> tuple:
     """``(net, history, seconds)``: objective ``name`` trained for ``job``'s task and budget."""
     data, objective = task_data(job.task, job.config), objectives.get(name)
     net = network(job, objective)
-    device = next(net.parameters()).device
-    obs, act = data.train_obs.to(device), data.train_act.to(device)
     start = time.perf_counter()
-    history = train.fit(objective, net, obs, act, seed=job.seed, fused=fused, **fit_options(job),
-                        **hparams)  # fmt: skip
+    history = train.fit(objective, net, (data.train_obs, data.train_act), optim_config(job),
+                        seed=job.seed, progress=False, norm=job.loss, **hparams)  # fmt: skip
     return net, history, time.perf_counter() - start
 
 
 def _train_seeds(jobs: tuple[Job, ...], name: str, hparams: dict) -> list[tuple]:
     """``_train`` of every job of ``jobs`` (one network, several seeds) at once, through
-    ``train.fit_seeds`` with Adam's fused update; each seed's seconds are an equal share of the
-    batch's."""
+    ``train.fit_seeds``; each seed's seconds are an equal share of the batch's."""
     data, objective = task_data(jobs[0].task, jobs[0].config), objectives.get(name)
     trained = [network(job, objective) for job in jobs]
-    device = next(trained[0].parameters()).device
-    obs, act = [data.train_obs.to(device)] * len(jobs), [data.train_act.to(device)] * len(jobs)
     start = time.perf_counter()
-    histories = train.fit_seeds(objective, trained, obs, act, seeds=[job.seed for job in jobs],
-                                fused=True, **fit_options(jobs[0]), **hparams)  # fmt: skip
+    histories = train.fit_seeds(objective, trained, [(data.train_obs, data.train_act)] * len(jobs),
+                                optim_config(jobs[0]), seeds=[job.seed for job in jobs],
+                                progress=False, norm=jobs[0].loss, **hparams)  # fmt: skip
     share = (time.perf_counter() - start) / len(jobs)
     return [(net, history, share) for net, history in zip(trained, histories, strict=True)]
 
@@ -274,13 +271,14 @@ def _train_seeds(jobs: tuple[Job, ...], name: str, hparams: dict) -> list[tuple]
 TEACHERS: dict[tuple, tuple] = {}
 
 
-def trained_teacher(job: Job, name: str, fused: bool = False) -> tuple:
-    """``_train`` of the teacher objective ``name`` for ``job``'s task, seed and budget, kept for
-    the process: a flow trained for a seed is every distilled row's teacher and, when its own
-    job comes later (``make_jobs`` starts with the dearer distilled jobs), the flow row's net."""
-    key = (replace(job, specs=()), name, fused)
+def trained_teacher(job: Job, name: str) -> tuple:
+    """``_train`` of the teacher objective ``name`` for ``job``'s task, seed and budget, trained
+    once per process and key: a flow trained for a seed is every distilled row's teacher (and
+    the flow row's network when its job runs later in this process; trained alone, in another
+    process or among its seeds, it is bit for bit the same network)."""
+    key = (replace(job, specs=()), name)
     if key not in TEACHERS:
-        TEACHERS[key] = _train(job, name, {}, fused)
+        TEACHERS[key] = _train(job, name, {})
     return TEACHERS[key]
 
 
@@ -290,30 +288,29 @@ def warm_up(jobs) -> None:
     network."""
     for job in {job.specs[0].name: job for job in jobs}.values():
         short, name = replace(job, steps=2), job.specs[0].name
-        teacher_name = getattr(objectives.get(name), "TEACHER", None)
+        teacher_name = objectives.declared(objectives.get(name), "TEACHER")
         extra = {} if teacher_name is None else {"teacher": _train(short, teacher_name, {})[0]}
         _train(short, name, {**job.specs[0].hparams, **extra})
 
 
-def run_job(job: Job, fused: bool = False) -> dict:
-    """Train one network (Adam's ``foreach`` update, or its ``fused`` one) and evaluate its
-    read-outs.
+def run_job(job: Job) -> dict:
+    """Train one network and evaluate its read-outs.
 
     Returns ``{"rows": [one metrics dict per read-out], "preds": {label: {"pred", "std"}}}``.
     """
     torch.set_num_threads(1)
     first = job.specs[0]
-    teacher_name, timing = getattr(objectives.get(first.name), "TEACHER", None), {}
-    kept = TEACHERS.get((replace(job, specs=()), first.name, fused)) if not first.hparams else None
+    teacher_name, timing = objectives.declared(objectives.get(first.name), "TEACHER"), {}
+    kept = TEACHERS.get((replace(job, specs=()), first.name)) if not first.hparams else None
     if teacher_name is not None:
-        teacher, _, teacher_s = trained_teacher(job, teacher_name, fused)
+        teacher, _, teacher_s = trained_teacher(job, teacher_name)
         teacher.requires_grad_(False)  # trained already; the student's loss only reads it
-        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher}, fused)
+        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher})
         train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
     elif kept is not None:  # this flow was trained already, as a teacher
         net, history, train_s = kept
     else:
-        net, history, train_s = _train(job, first.name, first.hparams, fused)
+        net, history, train_s = _train(job, first.name, first.hparams)
     return _evaluate(job, net, history, train_s, timing)
 
 
@@ -325,7 +322,7 @@ def run_seeds(jobs: tuple[Job, ...]) -> list[dict]:
     first = jobs[0].specs[0]
     if any(replace(job, seed=0) != replace(jobs[0], seed=0) for job in jobs):
         raise ValueError("run_seeds takes jobs that differ only in their seed")
-    if getattr(objectives.get(first.name), "TEACHER", None) is not None:
+    if objectives.declared(objectives.get(first.name), "TEACHER") is not None:
         raise ValueError(f"{first.name} distils a teacher: train it with run_job")
     trained = _train_seeds(jobs, first.name, first.hparams)
     return [
@@ -372,17 +369,17 @@ def network_groups(jobs: list[Job], batch_seeds: bool = True) -> list[tuple[Job,
         together = (
             batch_seeds
             and job.resolved_config().hidden <= BATCH_SEEDS_UP_TO
-            and getattr(objectives.get(job.specs[0].name), "TEACHER", None) is None
+            and objectives.declared(objectives.get(job.specs[0].name), "TEACHER") is None
         )
         groups[replace(job, seed=0) if together else job].append(job)
     return sorted((tuple(g) for g in groups.values()), key=lambda g: -sum(j.cost for j in g))
 
 
-def run_group_portable(group: tuple[Job, ...], fused: bool = False) -> list[dict]:
+def run_group_portable(group: tuple[Job, ...]) -> list[dict]:
     """One unit of ``network_groups`` (``run_seeds``, or ``run_job`` for a single job), with
     predictions as numpy arrays, cheap to send between processes (a module function, not one
     of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
-    results = run_seeds(group) if len(group) > 1 else [run_job(group[0], fused)]
+    results = run_seeds(group) if len(group) > 1 else [run_job(group[0])]
     for result in results:
         result["preds"] = {
             label: {k: None if v is None else v.numpy() for k, v in p.items()}

@@ -1,20 +1,28 @@
 """The one training loop: every toy task, Push-T policy and notebook trains through ``fit``.
 
-    history = fit("mip", net, obs, act, steps=2000, batch_size=256, lr=1e-3, seed=0)
+    config = OptimConfig(steps=2000, batch_size=256, lr=1e-3)
+    history = fit("mip", net, (obs, act), config, seed=0)
 
-Adam on ``objective.loss``; minibatches are drawn by shuffling the data once per epoch. ``seed``
-drives the batch order and every noise draw of the objective (through one ``torch.Generator``),
-so the same seed, data and initial network give the same loss history. Network initialisation is
-the caller's (seed it with ``torch.manual_seed`` before building the network).
+Adam on the batch mean of ``objective.loss``, the per-sample losses ``(B,)``; minibatches are
+drawn by shuffling the data once per epoch. ``seed`` drives the batch order and every noise draw
+of the objective (through one ``torch.Generator``), so the same seed, data and initial network
+give the same loss history. Network initialisation is the caller's (seed it with
+``torch.manual_seed`` before building the network).
 
-Options for longer runs (all off by default): a learning-rate warm-up and decay, decoupled
-weight decay (AdamW's), gradient-norm clipping, an exponential moving average (EMA) of the
-weights with an optional warm-up, and a ``callback`` that sees the weights being trained (the
-averaged ones under EMA) every ``callback_every`` steps, for learning curves.
+``OptimConfig`` holds every optimisation option, one field each, with its help, type and
+choices in the field's metadata: the command lines build their flags from it
+(``toyexp.cli.add_dataclass_options``) and ``minipusht``'s ``TrainConfig`` extends it, so a new
+option is one field here. Options for longer runs (all off by default): a learning-rate warm-up
+and decay, decoupled weight decay (AdamW's), gradient-norm clipping, an exponential moving
+average (EMA) of the weights with an optional warm-up, and a ``callback`` that sees the weights
+being trained (the averaged ones under EMA) every ``callback_every`` steps, for learning curves.
 
 ``fit_seeds`` trains K networks of one shape, one per seed, as one batched model
-(``toyexp.batched``): each ends where its own ``fit`` would, up to float rounding.
-``python -m toyexp.bench --batching`` measures what that, and Adam's ``fused`` update, buy.
+(``toyexp.batched``). ``fit`` trains a network that stacks (``batched.can_stack``: the toy
+``ConditionalMLP``) through the same batched path with K = 1, so that a network trained alone
+and in a batch of seeds is bit for bit the same for the same seed on the same machine
+(``tests/test_batched.py``); a network that does not stack (the U-Net, dropout) trains as is.
+``python -m toyexp.bench --batching`` measures what batching buys.
 
 Loss conventions: ``loss_reduction="sum"`` (the default) keeps each objective's loss as its file
 defines it, the error summed over every action dimension, a chunk ``(H, A)`` counting ``H * A``
@@ -28,43 +36,115 @@ invariant to a constant factor on the loss. The history records the loss under t
 before the scale.
 
 ``precision="bf16"`` runs each loss (forward, and so the backward) under bfloat16 autocast:
-matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision). On CPUs with
-bfloat16 dot-product instructions (AVX-512 BF16) a step of a 256-wide MLP is ~2.5x faster; the
-trained network is then used in float32. ``python -m minipusht.bench`` prints both rates.
+matmuls in bfloat16, weights, optimiser state and EMA in float32 (mixed precision), faster on
+CPUs with bfloat16 dot-product instructions (``python -m minipusht.bench`` prints both rates);
+the trained network is then used in float32.
 """
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from types import ModuleType
 
 import torch
 from tqdm.auto import tqdm
 
-from . import objectives
+from . import batched, objectives
 
 LR_SCHEDULES = ("constant", "cosine", "linear")
-# Where the training commands train when not told: ``$TRAINING_DEVICE`` (set by their
-# ``--device``, and so inherited by the worker processes they start), else the CPU.
-DEVICE_VARIABLE = "TRAINING_DEVICE"
+PRECISIONS = ("fp32", "bf16")
+LOSS_REDUCTIONS = ("sum", "horizon_mean")  # ours (the paper's equations), the authors' code's
+Data = tuple[torch.Tensor, torch.Tensor]  # (obs (N, obs_dim), act (N, *act_shape))
 
 
-def training_device(device: str | None = None) -> torch.device:
-    """``device``, else ``$TRAINING_DEVICE``, else cpu; ``ValueError`` naming the devices this
-    machine has when the one asked for is not available."""
-    import os
+def option(help: str, *, type=None, choices: Sequence[str] | None = None, key: bool = True):
+    """A dataclass field's metadata for the generated command-line flag: ``help``; ``type``
+    (needed when the default is None; else the default's type); ``choices``; ``key=False`` for a
+    field that does not change what is trained (left out of checkpoint cache keys)."""
+    return {"help": help, "type": type, "choices": choices, "key": key}
 
-    name = device or os.environ.get(DEVICE_VARIABLE) or "cpu"
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Every option of the optimisation ``fit`` and ``fit_seeds`` run (see the module docstring).
+
+    A field's default is what the option was before it existed, so that a new field changes no
+    earlier run (and no checkpoint's cache key, ``minipusht.policies.training.cache_key``)."""
+
+    steps: int = field(default=1000, metadata=option("gradient steps"))
+    batch_size: int = field(default=256, metadata=option("minibatch size (capped at the data)"))
+    lr: float = field(default=1e-3, metadata=option("Adam learning rate (the peak one)"))
+    ema: float | None = field(
+        default=None, metadata=option("weight EMA decay, e.g. 0.999 (None: no EMA)", type=float)
+    )
+    ema_warmup: bool = field(
+        default=False, metadata=option("ramp the EMA decay up as (1 + n) / (10 + n)")
+    )
+    weight_decay: float = field(
+        default=0.0, metadata=option("decoupled weight decay (AdamW); 0: plain Adam")
+    )
+    lr_schedule: str = field(
+        default="constant", metadata=option("learning-rate decay", choices=LR_SCHEDULES)
+    )
+    warmup: float = field(
+        default=0.0, metadata=option("fraction of the steps spent warming the learning rate up")
+    )
+    lr_final: float = field(
+        default=0.0, metadata=option("decayed learning rate at the end, as a fraction of lr")
+    )
+    grad_clip: float | None = field(
+        default=None, metadata=option("clip the gradient's global norm to this", type=float)
+    )
+    precision: str = field(
+        default="fp32",
+        metadata=option("training arithmetic (bf16: bfloat16 autocast)", choices=PRECISIONS),
+    )
+    loss_reduction: str = field(
+        default="sum",
+        metadata=option(
+            "sum: the error summed over the chunk (the paper's equations); horizon_mean: "
+            "averaged over its horizon (the authors' code)",
+            choices=LOSS_REDUCTIONS,
+        ),
+    )
+    loss_scale: float = field(
+        default=1.0, metadata=option("factor on the loss before the backward pass and any clip")
+    )
+    device: str = field(
+        default="cpu",
+        metadata=option("where the network trains: cpu, or cuda where available", key=False),
+    )
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError(f"steps and batch_size must be positive, got {self.steps}, "
+                             f"{self.batch_size}")  # fmt: skip
+        for name, valid in (("lr_schedule", LR_SCHEDULES), ("precision", PRECISIONS),
+                            ("loss_reduction", LOSS_REDUCTIONS)):  # fmt: skip
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: "
+                                 f"{', '.join(valid)}")  # fmt: skip
+        if not 0.0 <= self.warmup < 1.0:
+            raise ValueError(f"warmup is a fraction of the steps in [0, 1), got {self.warmup}")
+        if not (math.isfinite(self.loss_scale) and self.loss_scale > 0):
+            raise ValueError(f"loss_scale must be a positive number, got {self.loss_scale}")
+
+    @classmethod
+    def of(cls, config) -> "OptimConfig":
+        """The ``OptimConfig`` part of ``config`` (an instance of a dataclass extending it)."""
+        return cls(**{name: getattr(config, name) for name in cls.__dataclass_fields__})
+
+
+def training_device(device: str) -> torch.device:
+    """``torch.device(device)``; ``ValueError`` naming the devices this machine has when it is
+    not available here."""
     available = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     mps = getattr(torch.backends, "mps", None)
     available += ["mps"] if mps is not None and mps.is_available() else []
-    if name.split(":")[0] not in available:
-        raise ValueError(f"device {name!r} is not available here; valid: {', '.join(available)}")
-    return torch.device(name)
-
-
-PRECISIONS = ("fp32", "bf16")
-LOSS_REDUCTIONS = ("sum", "horizon_mean")  # ours (the paper's equations), the authors' code's
+    if device.split(":")[0] not in available:
+        raise ValueError(f"device {device!r} is not available here; valid: {', '.join(available)}")
+    return torch.device(device)
 
 
 def reduction_divisor(act: torch.Tensor, loss_reduction: str) -> int:
@@ -106,84 +186,62 @@ def ema_decay(step: int, ema: float, warmup: bool) -> float:
 def fit(
     objective: str | ModuleType,
     net: torch.nn.Module,
-    obs: torch.Tensor,
-    act: torch.Tensor,
+    data: Data,
+    config: OptimConfig,
     *,
-    steps: int,
-    batch_size: int,
-    lr: float,
     seed: int,
-    ema: float | None = None,
-    ema_warmup: bool = False,
-    weight_decay: float = 0.0,
-    lr_schedule: str = "constant",
-    warmup: float = 0.0,
-    lr_final: float = 0.0,
-    grad_clip: float | None = None,
-    precision: str = "fp32",
-    loss_reduction: str = "sum",
-    loss_scale: float = 1.0,
-    fused: bool = False,
     callback: Callable[[int, torch.nn.Module], None] | None = None,
     callback_every: int = 0,
     progress: bool = True,
     **hparams,
 ) -> list[float]:
-    """Train ``net`` in place on ``(obs (N, obs_dim), act (N, *act_shape))``.
+    """Train ``net`` in place on ``data = (obs (N, obs_dim), act (N, *act_shape))``.
 
     Args:
         objective: an objective module or its registry name (see ``toyexp.objectives``).
-        steps: number of gradient steps.
-        batch_size: minibatch size (capped at N).
-        lr: Adam learning rate (the peak one under a schedule).
+        config: the optimisation (steps, batch size, learning rate, ...; ``OptimConfig``).
         seed: seeds the batch order and all noise draws.
-        ema: decay of an exponential moving average of the weights (e.g. 0.999); when set,
-            the averaged weights are copied into ``net`` at the end.
-        ema_warmup: ramp the decay up as ``(1 + n) / (10 + n)`` (see ``ema_decay``).
-        weight_decay: decoupled weight decay (AdamW); 0 by default (plain Adam).
-        lr_schedule: ``"constant"``, ``"cosine"`` or ``"linear"`` decay (see ``lr_factor``).
-        warmup: fraction of the steps spent warming the rate up linearly (0: none).
-        lr_final: the decayed rate at the last step, as a fraction of ``lr``.
-        grad_clip: clip the gradient's global norm to this (None: no clipping).
-        precision: ``"fp32"``, or ``"bf16"`` for bfloat16 autocast of the loss (see above).
-        loss_reduction: ``"sum"`` (the objective's loss as defined) or ``"horizon_mean"`` (the
-            authors' code's: divided by the chunk length ``H``; see above).
-        loss_scale: factor on the loss before the backward pass (1: none; see above).
-        fused: Adam's fused update (one kernel per parameter) instead of the multi-tensor
-            ``foreach`` one: 3-4x faster optimiser steps for small networks, the same update up
-            to float rounding (so not bitwise the weights of a ``foreach`` run).
-        callback: ``callback(step, model)`` after ``step`` steps (every ``callback_every``, and
+        callback: ``callback(step, net)`` after ``step`` steps (every ``callback_every``, and
             after the last), with the averaged weights under EMA; it must not change them.
         progress: show a tqdm bar with the running loss.
-        **hparams: passed to ``objective.loss`` (``norm``, ``t_star``, ``variant``, ...).
+        **hparams: passed to ``objective.loss`` (``norm``, ``t_star``, ``variant``, a frozen
+            ``teacher`` network, ...).
 
     Returns:
-        The training loss at every step (``steps`` floats).
+        The training loss at every step (``config.steps`` floats).
     """
     module = objectives.get(objective)
-    _check(obs, act, steps, batch_size, lr_schedule, warmup, precision)
+    on = training_device(config.device)
+    data = (data[0].to(on), data[1].to(on))
+    hparams = {k: v.to(on) if isinstance(v, torch.nn.Module) else v for k, v in hparams.items()}
+    networks = [net.to(on), *(v for v in hparams.values() if isinstance(v, torch.nn.Module))]
+    if all(batched.can_stack(n) for n in networks):  # the path fit_seeds takes: bit-identical
+        hparams = {k: [v] if isinstance(v, torch.nn.Module) else v for k, v in hparams.items()}
+        return _fit_stacked(module, [net], [data], config, [seed], progress, callback,
+                            callback_every, hparams)[0]  # fmt: skip
+    obs, act = data
+    _check(obs, act)
     generator = torch.Generator(device=obs.device).manual_seed(seed)
-    batches = _Batches(obs.shape[0], batch_size, generator, obs.device)
+    batches = _Batches(obs.shape[0], config.batch_size, generator, obs.device)
+    divisor = reduction_divisor(act, config.loss_reduction)
 
     def batch():
         idx = batches.next()
         return obs[idx], act[idx]
 
-    divisor = reduction_divisor(act, loss_reduction)
-
     def losses(obs_b, act_b):
-        out = module.loss(net, obs_b, act_b, generator=generator, **hparams)[None]
-        return out if divisor == 1 else out / divisor
+        out = _per_sample(module, module.loss(net, obs_b, act_b, generator=generator, **hparams),
+                          obs_b.shape[0])  # fmt: skip
+        return (out.mean() / divisor)[None]
 
     def clip(max_norm):
         torch.nn.utils.clip_grad_norm_(net.parameters(), max_norm)
 
-    (history,) = _loop(
-        module, net, batch, losses, clip, steps=steps, lr=lr, ema=ema, ema_warmup=ema_warmup,
-        weight_decay=weight_decay, lr_schedule=lr_schedule, warmup=warmup, lr_final=lr_final,
-        grad_clip=grad_clip, precision=precision, device=obs.device, fused=fused, callback=callback,
-        callback_every=callback_every, progress=progress, loss_scale=loss_scale,
-    )  # fmt: skip
+    def snapshot(model):
+        return model
+
+    (history,) = _loop(module, net, batch, losses, clip, config, snapshot, callback,
+                       callback_every, progress)  # fmt: skip
     return history
 
 
@@ -203,63 +261,56 @@ def flop_per_step(
     module = objectives.get(objective)
     generator = torch.Generator(device=obs.device).manual_seed(0)
     with FlopCounterMode(display=False) as counter:
-        module.loss(net, obs, act, generator=generator, **hparams).backward()
+        module.loss(net, obs, act, generator=generator, **hparams).mean().backward()
     return int(counter.get_total_flops())
 
 
 def fit_seeds(
     objective: str | ModuleType,
     nets: list[torch.nn.Module],
-    obs: list[torch.Tensor],
-    act: list[torch.Tensor],
+    data: list[Data],
+    config: OptimConfig,
     *,
     seeds: list[int],
-    steps: int,
-    batch_size: int,
-    lr: float,
-    ema: float | None = None,
-    ema_warmup: bool = False,
-    weight_decay: float = 0.0,
-    lr_schedule: str = "constant",
-    warmup: float = 0.0,
-    lr_final: float = 0.0,
-    grad_clip: float | None = None,
-    precision: str = "fp32",
-    loss_reduction: str = "sum",
-    loss_scale: float = 1.0,
-    fused: bool = False,
     progress: bool = True,
     **hparams,
 ) -> list[list[float]]:
-    """``fit`` of ``nets[k]`` on ``(obs[k], act[k])`` from ``seeds[k]``, for every k at once.
+    """``fit`` of ``nets[k]`` on ``data[k] = (obs, act)`` from ``seeds[k]``, for every k at once.
 
-    The K networks share one architecture (each initialised by the caller, as for ``fit``) and
-    are trained as one batched model (``toyexp.batched``): same options as ``fit`` (no
-    ``callback``), every draw of seed k from its own generator, so each network ends where
-    ``fit`` would have taken it, up to float rounding. A hyper-parameter given as a list of K
-    networks (``teacher=[...]``, one per seed) is stacked likewise. The datasets may differ per
-    seed but must have the same number of rows and shapes. Returns the K loss histories.
+    The K networks share one architecture that stacks (``batched.can_stack``; each initialised
+    by the caller, as for ``fit``) and are trained as one batched model (``toyexp.batched``):
+    every draw of seed k from its own generator, its loss the mean of its own rows' per-sample
+    losses, so each network ends bit for bit where ``fit`` takes it. A hyper-parameter given as
+    a list of K networks (``teacher=[...]``, one per seed) is stacked likewise. The datasets may
+    differ per seed but must have the same shapes. Returns the K loss histories.
     """
-    from . import batched
-
     module = objectives.get(objective)
+    if not (len(data) == len(seeds) == len(nets)) or not nets:
+        raise ValueError(f"need one (obs, act) and seed per network, got {len(data)}, "
+                         f"{len(seeds)} for {len(nets)} networks")  # fmt: skip
+    on = training_device(config.device)
+    data = [(o.to(on), a.to(on)) for o, a in data]
+    nets = [net.to(on) for net in nets]
+    hparams = {k: [n.to(on) for n in v] if _networks(v) else v for k, v in hparams.items()}
+    return _fit_stacked(module, nets, data, config, seeds, progress, None, 0, hparams)
+
+
+def _fit_stacked(module, nets, data, config, seeds, progress, callback, callback_every, hparams):
+    """``fit_seeds``, with ``fit``'s ``callback`` (called with ``nets[0]``) when K = 1."""
     k = len(nets)
-    if not (len(obs) == len(act) == len(seeds) == k) or k == 0:
-        raise ValueError(f"need one obs, act and seed per network, got {len(obs)}, {len(act)}, "
-                         f"{len(seeds)} for {k} networks")  # fmt: skip
-    for o, a in zip(obs, act, strict=True):
-        _check(o, a, steps, batch_size, lr_schedule, warmup, precision)
-    if len({tuple(o.shape) for o in obs}) > 1 or len({tuple(a.shape) for a in act}) > 1:
+    for o, a in data:
+        _check(o, a)
+    if len({tuple(o.shape) for o, _ in data}) > 1 or len({tuple(a.shape) for _, a in data}) > 1:
         raise ValueError("fit_seeds needs every seed's data of the same shape")
+    obs, act = [o for o, _ in data], [a for _, a in data]
     device = obs[0].device
-    divisor = reduction_divisor(act[0], loss_reduction)
+    divisor = reduction_divisor(act[0], config.loss_reduction)
     generators = [torch.Generator(device=device).manual_seed(s) for s in seeds]
     placeholder = torch.Generator(device=device)
-    b = min(batch_size, obs[0].shape[0])
-    batches = [_Batches(obs[0].shape[0], batch_size, g, device) for g in generators]
+    b = min(config.batch_size, obs[0].shape[0])
+    batches = [_Batches(obs[0].shape[0], config.batch_size, g, device) for g in generators]
     model = batched.stack_networks(nets)
-    hparams = {name: batched.stack_networks(list(v)).requires_grad_(False)
-               if isinstance(v, (list, tuple)) and v and isinstance(v[0], torch.nn.Module) else v
+    hparams = {name: batched.stack_networks(list(v)).requires_grad_(False) if _networks(v) else v
                for name, v in hparams.items()}  # fmt: skip
 
     def batch():
@@ -270,42 +321,43 @@ def fit_seeds(
     def losses(obs_b, act_b):
         with batched.SeedDraws(placeholder, generators, b):
             out = module.loss(model, obs_b, act_b, generator=placeholder, **hparams)
-        if out.shape != (k,):
-            raise ValueError(f"{module.NAME}: its loss does not reduce through _common.error, "
-                             "so fit_seeds cannot split it by seed")  # fmt: skip
-        return out if divisor == 1 else out / divisor
+        return _per_sample(module, out, k * b).view(k, b).mean(dim=1) / divisor
 
     def clip(max_norm):
         batched.clip_per_seed(list(model.parameters()), max_norm)
 
-    with batched.split_by_seed(module, k):  # every loss of the loop reduces per seed
-        histories = _loop(
-            module, model, batch, losses, clip, steps=steps, lr=lr, ema=ema,
-            ema_warmup=ema_warmup, weight_decay=weight_decay, lr_schedule=lr_schedule,
-            warmup=warmup, lr_final=lr_final, grad_clip=grad_clip, precision=precision,
-            device=device, fused=fused, progress=progress, loss_scale=loss_scale,
-        )  # fmt: skip
+    def snapshot(stacked):
+        batched.unstack_into(stacked, nets)
+        return nets[0].eval()
+
+    histories = _loop(module, model, batch, losses, clip, config, snapshot, callback,
+                      callback_every, progress)  # fmt: skip
     batched.unstack_into(model, nets)
     for net in nets:
         net.eval()
     return histories
 
 
-def _check(obs, act, steps, batch_size, lr_schedule, warmup, precision) -> None:
-    """``ValueError`` naming what is wrong with ``fit``'s arguments."""
+def _networks(value) -> bool:
+    """Whether the hyper-parameter ``value`` is a list of networks, one per seed."""
+    return isinstance(value, (list, tuple)) and all(isinstance(v, torch.nn.Module) for v in value)
+
+
+def _per_sample(module, out: torch.Tensor, rows: int) -> torch.Tensor:
+    """``out`` after ``ValueError`` unless it is the per-sample losses ``(rows,)``."""
+    if tuple(out.shape) != (rows,):
+        raise ValueError(f"{module.NAME}: loss must return the per-sample losses, shape "
+                         f"({rows},), got {tuple(out.shape)}")  # fmt: skip
+    return out
+
+
+def _check(obs, act) -> None:
+    """``ValueError`` naming what is wrong with ``fit``'s data."""
     if obs.shape[0] != act.shape[0] or obs.dim() != 2:
         raise ValueError(
             f"need obs (N, obs_dim) and act (N, ...) with equal N, "
             f"got {tuple(obs.shape)} and {tuple(act.shape)}"
         )
-    if steps < 1 or batch_size < 1:
-        raise ValueError(f"steps and batch_size must be positive, got {steps}, {batch_size}")
-    if lr_schedule not in LR_SCHEDULES:
-        raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: {', '.join(LR_SCHEDULES)}")
-    if not 0.0 <= warmup < 1.0:
-        raise ValueError(f"warmup is a fraction of the steps in [0, 1), got {warmup}")
-    if precision not in PRECISIONS:
-        raise ValueError(f"unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
 
 
 class _Batches:
@@ -326,61 +378,60 @@ class _Batches:
 
 
 def _loop(
-    module, model, batch, losses, clip, *, steps, lr, ema, ema_warmup, weight_decay,
-    lr_schedule, warmup, lr_final, grad_clip, precision, device, fused=False, callback=None,
-    callback_every=0, progress=True, loss_scale=1.0,
+    module, model, batch, losses, clip, config: OptimConfig, snapshot, callback, callback_every,
+    progress,
 ) -> list[list[float]]:  # fmt: skip
     """The loop ``fit`` and ``fit_seeds`` share: ``batch()`` -> minibatch, ``losses(obs, act)``
     -> the per-seed losses ``(K,)`` (their sum, times ``loss_scale``, is minimised),
-    ``clip(max_norm)``; returns the
-    K loss histories and leaves the (averaged, under EMA) weights in ``model``."""
-    if not (math.isfinite(loss_scale) and loss_scale > 0):
-        raise ValueError(f"loss_scale must be a positive number, got {loss_scale}")
-    autocast = torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16")
-    # foreach: one kernel per operation over all parameters, bitwise equal to the per-tensor
-    # loop (PyTorch's default off GPU), a few times faster for many small tensors; fused: one
-    # kernel per parameter for the whole update, faster still (see ``fit``'s ``fused``).
-    impl = {"fused": True} if fused else {"foreach": True}
-    if weight_decay:
-        optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, **impl)
+    ``clip(max_norm)``, ``snapshot(model)`` -> the network ``callback`` sees; returns the K loss
+    histories and leaves the (averaged, under EMA) weights in ``model``."""
+    c = config
+    device = next(model.parameters()).device
+    autocast = torch.autocast(device.type, torch.bfloat16, enabled=c.precision == "bf16")
+    # foreach: one kernel per operation over all parameters, elementwise, so a seed's update
+    # does not depend on how many seeds share the stacked tensors (tests/test_batched.py).
+    impl = {"foreach": True}
+    if c.weight_decay:
+        optimizer = torch.optim.AdamW(model.parameters(), lr=c.lr, weight_decay=c.weight_decay,
+                                      **impl)  # fmt: skip
     else:
-        optimizer = torch.optim.Adam(model.parameters(), lr=lr, **impl)
+        optimizer = torch.optim.Adam(model.parameters(), lr=c.lr, **impl)
     schedule = None
-    if lr_schedule != "constant" or warmup > 0:
+    if c.lr_schedule != "constant" or c.warmup > 0:
         schedule = torch.optim.lr_scheduler.LambdaLR(
-            optimizer, lambda s: lr_factor(s, steps, lr_schedule, warmup, lr_final)
+            optimizer, lambda s: lr_factor(s, c.steps, c.lr_schedule, c.warmup, c.lr_final)
         )
-    averaged = copy.deepcopy(model).requires_grad_(False) if ema is not None else None
+    averaged = copy.deepcopy(model).requires_grad_(False) if c.ema is not None else None
     if averaged is not None:
         avg_params, params = list(averaged.parameters()), list(model.parameters())
     histories: list[list[float]] = []
     model.train()
-    bar = tqdm(range(steps), desc=f"fit {module.NAME}", disable=not progress, leave=False)
+    bar = tqdm(range(c.steps), desc=f"fit {module.NAME}", disable=not progress, leave=False)
     for step in bar:
         obs_b, act_b = batch()
         with autocast:
             loss = losses(obs_b, act_b)
         optimizer.zero_grad(set_to_none=True)
-        (loss.sum() if loss_scale == 1.0 else loss.sum() * loss_scale).backward()
-        if grad_clip is not None:
-            clip(grad_clip)
+        (loss.sum() if c.loss_scale == 1.0 else loss.sum() * c.loss_scale).backward()
+        if c.grad_clip is not None:
+            clip(c.grad_clip)
         optimizer.step()
         if schedule is not None:
             schedule.step()
         if averaged is not None:
-            decay = ema_decay(step, ema, ema_warmup)
+            decay = ema_decay(step, c.ema, c.ema_warmup)
             with torch.no_grad():
                 torch._foreach_lerp_(avg_params, params, 1 - decay)  # avg += (1-decay)(p-avg)
         histories.append(loss.tolist())
-        if progress and (step % 50 == 0 or step == steps - 1):
+        if progress and (step % 50 == 0 or step == c.steps - 1):
             recent = [sum(h) / len(h) for h in histories[-50:]]
             bar.set_postfix(loss=f"{sum(recent) / len(recent):.4f}")
         if callback is not None and (
-            step == steps - 1 or (callback_every and (step + 1) % callback_every == 0)
+            step == c.steps - 1 or (callback_every and (step + 1) % callback_every == 0)
         ):
-            snapshot = averaged if averaged is not None else model
-            snapshot.eval()
-            callback(step + 1, snapshot)
+            current = averaged if averaged is not None else model
+            current.eval()
+            callback(step + 1, snapshot(current))
             model.train()
     if averaged is not None:
         model.load_state_dict(averaged.state_dict())

@@ -20,14 +20,17 @@ action of the episode is repeated past its end).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
 import torch
 
 from minipusht.env import GOAL_POSE, T_CORNERS
 from toyexp import objectives
-from toyexp.nets import ConditionalMLP, TemporalUNet
+from toyexp.nets import CONDITIONINGS, ConditionalMLP, TemporalUNet
+from toyexp.objectives._common import NORMS
+from toyexp.objectives.flow import TIME_SAMPLINGS
+from toyexp.train import OptimConfig, option
 
 OBS_FEATURES = ("keypoints", "state", "block")
 FEATURE_DIMS = {"keypoints": 18, "state": 5, "block": 6}
@@ -37,24 +40,12 @@ ACTION_FRAMES = ("absolute", "relative", "block")
 ARCHS = ("mlp", "unet")  # toyexp.nets.ConditionalMLP, toyexp.nets.TemporalUNet
 
 
-# TrainConfig fields added after checkpoints were first shipped, with the value every older
-# checkpoint was trained with: left out of the cache key at that value (adding a field does not
-# orphan existing checkpoints), and filled in when a stored config lacks the field.
-ADDED_FIELDS = {
-    "lr_schedule": "constant",
-    "arch": "mlp",
-    "warmup": 0.0,
-    "lr_final": 0.0,
-    "ema_warmup": False,
-    "weight_decay": 0.0,
-    "grad_clip": None,
-    "time_sampling": "uniform",
-    "precision": "fp32",
-    "expansion": 1,
-    "dropout": 0.0,
-    "loss_reduction": "sum",
-    "loss_scale": 1.0,
-}
+# The fields of the first shipped checkpoints: always in the cache key. A field added since is
+# left out of the key at the value every run had before it existed (``before`` in its metadata,
+# else its default), so that adding a field with a default changes no checkpoint's key; a
+# stored config that lacks it gets that value (``TrainConfig.from_dict``).
+FIRST_FIELDS = ("objective", "variant", "loss", "obs", "n_obs", "horizon", "hidden", "depth",
+                "cond", "steps", "batch_size", "lr", "ema", "action_frame", "labels")  # fmt: skip
 
 # ``python -m minipusht train --preset paper``: the authors' Push-T recipe (their public code's
 # optimisation, MLP network and Push-T task configs), for users with a GPU: 21.3M parameters,
@@ -76,15 +67,31 @@ PRESETS = {
 }  # fmt: skip
 
 
+def _option(help: str, *, before=MISSING, **kwargs) -> dict:
+    """``toyexp.train.option`` plus ``before``: the value runs had before the field existed,
+    where it is not the default (see ``FIRST_FIELDS``)."""
+    return option(help, **kwargs) | ({} if before is MISSING else {"before": before})
+
+
+def _redefault(name: str, default, **metadata):
+    """The ``OptimConfig`` field ``name`` with another default (its help, type and choices)."""
+    return field(
+        default=default, metadata=OptimConfig.__dataclass_fields__[name].metadata | metadata
+    )
+
+
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(OptimConfig):
     """Everything that determines a trained network (the checkpoint cache key hashes it).
 
-    ``variant`` is passed to objectives that have one (``residual_regression``: "main" or
-    "appendix"; ``mip_nosup``: "printed" or "end_to_end"); ``loss`` is the norm ("l2"/"l1").
-    ``arch`` picks the network (``hidden`` is the MLP's width or the U-Net's base channels,
-    ``depth`` its blocks or levels); the optimisation fields are ``toyexp.train.fit``'s;
-    ``time_sampling`` is flow's law of t in training (ignored by the other objectives).
+    The optimisation fields are ``toyexp.train.OptimConfig``'s (this config is one, with
+    Push-T's defaults), passed whole to ``fit``; ``device`` is where it trains (not in the key).
+    ``variant`` is passed to objectives that have one (their ``VARIANTS``); ``loss`` is the norm
+    ("l2"/"l1"). ``arch`` picks the network (``hidden`` is the MLP's width or the U-Net's base
+    channels, ``depth`` its blocks or levels); ``time_sampling`` is the law of t in training of
+    the objectives that declare ``TIME_SAMPLINGS`` (flow; ignored by the others). Every field's
+    help, type and choices are in its metadata: ``python -m minipusht train`` builds one flag per
+    field from them (``minipusht.config_options``).
 
     The loss convention: by default each objective's loss as the paper writes it, the error
     summed over every action of the chunk (``loss_reduction="sum"``, ``loss_scale=1``), so that
@@ -94,70 +101,85 @@ class TrainConfig:
     (``toyexp.train`` explains why; the results README measures it on Push-T).
     """
 
-    objective: str = "mip"
-    variant: str | None = None
-    loss: str = "l2"
-    obs: str = "block"
-    n_obs: int = 2
-    horizon: int = 16
-    hidden: int = 16
-    depth: int = 2
-    cond: str = "film"
-    steps: int = 10_000
-    batch_size: int = 256
-    lr: float = 1e-3
-    ema: float | None = 0.999
-    action_frame: str = "block"
-    labels: str = "actions"  # or "intended": the noisy expert's noise-free actions (DART)
-    lr_schedule: str = "constant"  # or "cosine", "linear" (toyexp.train.fit)
-    arch: str = "unet"
-    warmup: float = 0.0
-    lr_final: float = 0.0
-    ema_warmup: bool = True
-    weight_decay: float = 0.0
-    grad_clip: float | None = None
-    time_sampling: str = "uniform"
-    precision: str = "fp32"  # or "bf16": bfloat16 autocast in training (toyexp.train.fit)
-    expansion: int = 1  # the MLP block's inner width over hidden (the authors' MLP: 4)
-    dropout: float = 0.0  # inside each MLP block, training only (the authors' MLP: 0.1)
-    loss_reduction: str = "sum"  # or "horizon_mean": the authors' (toyexp.train.fit)
-    loss_scale: float = 1.0  # factor on the loss before backward (the authors' Push-T: 0.1)
+    steps: int = _redefault("steps", 10_000)
+    ema: float | None = _redefault("ema", 0.999)
+    ema_warmup: bool = _redefault("ema_warmup", True, before=False)
+    objective: str = field(
+        default="mip",
+        metadata=_option(
+            "objective: the paper's, or a file in toyexp/objectives/", type=objectives.argument
+        ),  # fmt: skip
+    )
+    variant: str | None = field(
+        default=None, metadata=_option("objective variant (its VARIANTS)", type=str)
+    )
+    loss: str = field(default="l2", metadata=_option("loss norm", choices=NORMS))
+    obs: str = field(default="block", metadata=_option("observation features",
+                                                       choices=OBS_FEATURES))  # fmt: skip
+    n_obs: int = field(default=2, metadata=_option("observations in the history"))
+    horizon: int = field(default=16, metadata=_option("actions per predicted chunk"))
+    hidden: int = field(default=16, metadata=_option("MLP width or U-Net base channels"))
+    depth: int = field(default=2, metadata=_option("MLP residual blocks or U-Net levels"))
+    cond: str = field(default="film", metadata=_option("MLP conditioning", choices=CONDITIONINGS))
+    action_frame: str = field(
+        default="block", metadata=_option("frame of the actions", choices=ACTION_FRAMES)
+    )
+    labels: str = field(
+        default="actions",
+        metadata=_option(
+            "training targets (intended: the noisy expert's noise-free actions)",
+            choices=("actions", "intended"),
+        ),  # fmt: skip
+    )
+    arch: str = field(default="unet", metadata=_option("network", choices=ARCHS, before="mlp"))
+    time_sampling: str = field(
+        default="uniform",
+        metadata=_option(
+            "law of t in training (objectives with TIME_SAMPLINGS: flow)", choices=TIME_SAMPLINGS
+        ),  # fmt: skip
+    )
+    expansion: int = field(
+        default=1, metadata=_option("the MLP block's inner width over hidden (the authors': 4)")
+    )
+    dropout: float = field(
+        default=0.0,
+        metadata=_option(
+            "dropout inside each MLP block, training only (the authors': 0.1)"
+        ),  # fmt: skip
+    )
 
     def objective_kwargs(self) -> dict:
         """Keyword arguments of the objective's ``loss`` and ``sample`` beyond the norm."""
         return {} if self.variant is None else {"variant": self.variant}
 
     def loss_kwargs(self) -> dict:
-        """``objective_kwargs`` plus the training-only ones (flow's ``time_sampling``)."""
+        """``objective_kwargs`` plus the training-only ones: ``time_sampling`` for an objective
+        that declares ``TIME_SAMPLINGS``, when not its default (the first)."""
         out = self.objective_kwargs()
-        if self.objective == "flow" and self.time_sampling != "uniform":
+        laws = objectives.declared(objectives.get(self.objective), "TIME_SAMPLINGS")
+        if laws and self.time_sampling != laws[0]:
             out["time_sampling"] = self.time_sampling
         return out
 
-    def fit_kwargs(self) -> dict:
-        """The optimisation options of ``toyexp.train.fit``."""
-        return {
-            "steps": self.steps,
-            "batch_size": self.batch_size,
-            "lr": self.lr,
-            "ema": self.ema,
-            "ema_warmup": self.ema_warmup,
-            "weight_decay": self.weight_decay,
-            "lr_schedule": self.lr_schedule,
-            "warmup": self.warmup,
-            "lr_final": self.lr_final,
-            "grad_clip": self.grad_clip,
-            "precision": self.precision,
-            "loss_reduction": self.loss_reduction,
-            "loss_scale": self.loss_scale,
-        }
+    def optim(self) -> OptimConfig:
+        """The optimisation part, what ``toyexp.train.fit`` takes."""
+        return OptimConfig.of(self)
+
+    @classmethod
+    def unkeyed(cls, f: Field):
+        """The value of field ``f`` left out of the cache key (``FIRST_FIELDS``), or
+        ``MISSING`` for a field always in it."""
+        if f.name in FIRST_FIELDS or not f.metadata.get("key", True):
+            return MISSING
+        return f.metadata.get("before", f.default)
 
     @classmethod
     def from_dict(cls, values: dict) -> TrainConfig:
-        """The config a checkpoint stored; a field it predates takes its ``ADDED_FIELDS``
-        value (what it was trained with), not today's default."""
-        names = {f.name for f in fields(cls)}
-        return cls(**(ADDED_FIELDS | {k: v for k, v in values.items() if k in names}))
+        """The config a checkpoint stored; a field it predates takes the value it was trained
+        with (``unkeyed``), not today's default."""
+        given = {f.name: values[f.name] for f in fields(cls) if f.name in values}
+        before = {f.name: cls.unkeyed(f) for f in fields(cls) if f.name not in values}
+        return cls(**{k: v for k, v in before.items() if v is not MISSING} | given)
 
 
 def features(states: np.ndarray, kind: str = "keypoints") -> np.ndarray:
@@ -314,7 +336,7 @@ class ChunkPolicy:
         """The network of ``config``, with the observation columns its objective adds (the
         shortcut objectives pack a second time into the observation, ``OBS_EXTRA``)."""
         obs_dim = config.n_obs * FEATURE_DIMS[config.obs]
-        obs_dim += getattr(objectives.get(config.objective), "OBS_EXTRA", 0)
+        obs_dim += objectives.declared(objectives.get(config.objective), "OBS_EXTRA")
         act_shape = (config.horizon, 2)
         if config.arch == "unet":
             if config.expansion != 1 or config.dropout:

@@ -19,7 +19,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import MISSING, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,6 @@ import torch
 
 from minipusht import data
 from minipusht.policies.chunk import (
-    ADDED_FIELDS,
     FEATURE_DIMS,
     ChunkPolicy,
     Normaliser,
@@ -35,7 +34,7 @@ from minipusht.policies.chunk import (
     make_samples,
 )
 from toyexp import files, objectives
-from toyexp.train import DEVICE_VARIABLE, fit, training_device  # noqa: F401 (re-exported)
+from toyexp.train import fit, training_device
 from toyexp.train import flop_per_step as count_step_flop
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,11 +55,15 @@ def net_layout(config: TrainConfig) -> list[list]:
 
 
 def cache_key(config: TrainConfig, dataset_sha256: str, seed: int) -> str:
-    """16 hex digits identifying a training run."""
-    values = asdict(config)
-    for name, implicit in ADDED_FIELDS.items():  # keeps older checkpoints' keys valid
-        if values[name] == implicit:
-            del values[name]
+    """16 hex digits identifying a training run: its config without the fields that are at the
+    value runs had before they existed (``TrainConfig.unkeyed``: adding a field with a default
+    changes no key) or that do not change what is trained (``device``), the data, the seed and
+    the network's layout."""
+    values = {}
+    for f in fields(config):
+        value, unkeyed = getattr(config, f.name), type(config).unkeyed(f)
+        if f.metadata.get("key", True) and not (unkeyed is not MISSING and value == unkeyed):
+            values[f.name] = value
     blob = json.dumps(
         {
             "config": values,
@@ -180,7 +183,6 @@ def train(
     retrain: bool = False,
     curve: Callable[[ChunkPolicy, dict], dict] | None = None,
     curve_points: int = 0,
-    device: str | None = None,
     cache_dir: Path | None = None,
 ) -> tuple[ChunkPolicy, dict]:
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
@@ -197,9 +199,8 @@ def train(
     the ``train`` of the same config with the teacher's objective, same data and seed (the
     shipped P1 flow for the default config), frozen; its ``train_seconds`` is end to end, the
     teacher's training time (also stored as ``teacher_seconds``) plus its own.
-    ``device`` (default ``toyexp.train.training_device()``: cpu unless ``$TRAINING_DEVICE`` says
-    otherwise) is where the network trains; the checkpoint and the returned policy are on the
-    CPU, as are evaluation and inference.
+    ``config.device`` is where the network trains (and its teacher); the checkpoint and the
+    returned policy are on the CPU, as are evaluation and inference.
     ``cache_dir`` (default ``CACHE_DIR``) is the cache folder read and written, the teacher's
     included: a sweep's worker trains into a fresh one and hands the files back to the caller
     (``minipusht.policies.zoo.prepare``).
@@ -219,22 +220,21 @@ def train(
             meta["path"] = str(existing)
             return policy, meta
     teacher_kwargs, teacher_seconds = {}, 0.0
-    teacher_name = getattr(objectives.get(config.objective), "TEACHER", None)
+    teacher_name = objectives.declared(objectives.get(config.objective), "TEACHER")
     if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
         teacher_config = replace(config, objective=teacher_name, variant=None)
         teacher, teacher_meta = train(
-            teacher_config, dataset, seed, progress=progress, device=device, cache_dir=cache_dir
+            teacher_config, dataset, seed, progress=progress, cache_dir=cache_dir
         )
-        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False).to(training_device(device))}
+        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False)}
         teacher_seconds = float(teacher_meta["train_seconds"])
     obs, act = make_samples(ds.episodes(config.labels), config)
     obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
-    on = training_device(device)
+    training_device(config.device)  # ValueError before any work when it is not available here
     obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
     act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
-    obs_t, act_t = obs_t.to(on), act_t.to(on)
     torch.manual_seed(seed)
-    net = ChunkPolicy.build_net(config).to(on)
+    net = ChunkPolicy.build_net(config)
     points, paused = [], 0.0
     start = time.perf_counter()
 
@@ -251,14 +251,13 @@ def train(
     history = fit(
         config.objective,
         net,
-        obs_t,
-        act_t,
+        (obs_t, act_t),
+        config.optim(),
         seed=seed,
         progress=progress,
         norm=config.loss,
         callback=measure if curve is not None else None,
         callback_every=max(config.steps // curve_points, 1) if curve_points else 0,
-        **config.fit_kwargs(),
         **config.loss_kwargs(),
         **teacher_kwargs,
     )
@@ -297,7 +296,7 @@ def flop_per_step(config: TrainConfig) -> int:
     obs = torch.randn(config.batch_size, config.n_obs * FEATURE_DIMS[config.obs], generator=gen)
     act = torch.randn(config.batch_size, config.horizon, 2, generator=gen)
     objective, extra = objectives.get(config.objective), {}
-    if getattr(objective, "TEACHER", None) is not None:  # the teacher's forward passes count
+    if objectives.declared(objective, "TEACHER") is not None:  # its forward passes count
         teacher = ChunkPolicy.build_net(replace(config, objective=objective.TEACHER, variant=None))
         extra = {"teacher": teacher.requires_grad_(False)}
     return count_step_flop(

@@ -124,7 +124,7 @@ def load(e: Entry):
 def _given(e: Entry) -> dict[str, bytes]:
     """The cached (not shipped) checkpoints that training ``e`` reads, as bytes: its teacher's
     (CTM, LMD distil a flow), so that a worker never retrains what the caller has."""
-    name = getattr(objectives.get(e.config.objective), "TEACHER", None)
+    name = objectives.declared(objectives.get(e.config.objective), "TEACHER")
     if name is None:
         return {}
     teacher = replace(e.config, objective=name, variant=None)
@@ -143,9 +143,12 @@ def _train_one(task: tuple[Entry, bool, dict[str, bytes]]) -> tuple[str, float, 
     return e.label, float(meta["train_seconds"]), {k: v for k, v in made.items() if k not in given}
 
 
-def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
+def prepare(
+    entries: list[Entry], jobs: int = 1, progress: bool = True, device: str = "cpu"
+) -> None:
     """Train every entry that is not cached yet, ``jobs`` at a time (one torch thread each;
-    on the executor of ``toyexp.sweep.use`` when one is set, a dask cluster's say).
+    on the executor of ``toyexp.sweep.use`` when one is set, a dask cluster's say), on
+    ``device`` (the config's ``device``, sent with each task; not part of the cache key).
 
     Each task returns its checkpoints' bytes and this process writes them into its own
     ``training.CACHE_DIR`` (atomically), so it works the same when the workers are other
@@ -155,7 +158,8 @@ def prepare(entries: list[Entry], jobs: int = 1, progress: bool = True) -> None:
     if not missing:
         return
     print(f"training {len(missing)} policies ({jobs} at a time)", flush=True)
-    tasks = [(e, progress and jobs == 1, _given(e)) for e in missing]
+    tasks = [(replace(e, config=replace(e.config, device=device)), progress and jobs == 1,
+              _given(e)) for e in missing]  # fmt: skip
     failures = []
     for _, out in cluster.each(
         _train_one, tasks, jobs, label=lambda t: t[0].label, desc="zoo", progress=progress

@@ -1,12 +1,37 @@
 """Every objective of the paper, one module each, behind one interface.
 
-Each module defines ``NAME``, ``COMPONENTS`` (the paper's three components: distributional
-learning, stochasticity injection, supervised iterative computation), ``DEFAULT_NFE``,
-``VALID_NFE``, ``NOISE_MODES``, ``DEFAULT_NOISE`` and
+An objective is one file. Its contract is what that file defines; nothing else in the project
+guesses a fact about an objective from its name. ``_load`` checks every name below.
 
-    loss(net, obs, act, *, generator=None, norm="l2", **hparams) -> scalar tensor
-    sample(net, obs, act_shape, *, nfe=None, noise=None, generator=None, **hparams)
-        -> (B, *act_shape)
+Required:
+
+- ``NAME``: its name (the file name, for a file of this folder).
+- ``COMPONENTS``: the paper's three components, ``{"distributional": bool, "stochasticity":
+  bool, "supervised_iteration": bool}``.
+- ``DEFAULT_NFE``, ``VALID_NFE`` (a tuple, or ``_common.AtLeast(n)``): function evaluations at
+  inference, the default one of the valid ones.
+- ``NOISE_MODES``, ``DEFAULT_NOISE``: the sampler's noise modes (e.g. ``"zero"``,
+  ``"gaussian"``) and the default one of them.
+- ``loss(net, obs, act, *, generator=None, norm="l2", **hparams) -> (B,)``: the per-sample
+  losses (``_common.error`` sums the error over every action dimension); the trainer averages
+  them (``toyexp.train.fit``: over the batch; ``fit_seeds``: per seed). Every random draw takes
+  ``generator``.
+- ``sample(net, obs, act_shape, *, nfe=None, noise=None, generator=None, **hparams)
+  -> (B, *act_shape)``.
+
+Optional (the default when absent in brackets):
+
+- ``VARIANTS``: the values of the ``variant=`` keyword its ``loss`` and ``sample`` take
+  (``tsd[appendix]``) [none].
+- ``NAMED_OPTIONS``: ``{label: keyword arguments}`` of ``loss`` and ``sample`` that a spec can
+  name like a variant (``straight_flow[toy_code]`` = ``interpolant_input=True``) [none].
+- ``TRAIN_PASSES``: network passes of one training step, its relative cost [1].
+- ``TIME_SAMPLINGS``: the laws of t its ``loss`` takes as ``time_sampling=``, the first the
+  default (flow's; Push-T's ``TrainConfig.time_sampling`` is passed only to these) [none].
+- ``OBS_EXTRA``: observation columns its network needs beyond the task's (the shortcut
+  objectives pack a second time there, ``_flowmap``) [0].
+- ``TEACHER``: the objective whose trained network ``loss`` distils, passed as ``teacher=``
+  (frozen); the toy runner and Push-T train it through their caches [none].
 
 with the network protocol ``net(obs (B, obs_dim), x (B, *act_shape), t (B,)) -> (B, *act_shape)``.
 The two-pass objectives' ``sample`` also takes ``perturb=None``, a callable applied to the first
@@ -19,12 +44,10 @@ defaults to 1 - t_star; ``variant=`` where the paper gives two versions).
 
 ``OBJECTIVES`` holds the paper's ten. Any other name is looked up as a module: ``get("ctm")``
 imports ``toyexp.objectives.ctm``, ``get("mylab.my_objective")`` that dotted path, and registers
-it in ``LOADED`` if it defines ``NAME``, ``loss``, ``sample``, ``COMPONENTS`` and ``DEFAULT_NFE``.
-So one new file in this folder (copy one, change ``NAME`` to its file name) is an objective that
-``toyexp.train.fit`` and ``python -m toyexp --objectives`` accept by name. ``SHORTCUTS`` are the
-few-step flow-map objectives of this folder (claim S1); they declare ``OBS_EXTRA`` (observation
-columns their network needs beyond the task's, see ``_flowmap``) and, when they distil a trained
-network, ``TEACHER`` (the objective that trains it; ``loss`` takes it as ``teacher=``).
+it in ``LOADED`` once it passes the checks above. So one new file in this folder (copy one,
+change ``NAME`` to its file name) is an objective that ``toyexp.train.fit``, ``python -m toyexp
+--objectives`` and ``python -m minipusht train --objective`` accept by name. ``SHORTCUTS`` are
+the few-step flow-map objectives of this folder (claim S1).
 """
 
 import importlib
@@ -62,7 +85,11 @@ OBJECTIVES: dict[str, ModuleType] = {
 
 
 SHORTCUTS = ("ctm", "lmd", "meanflow")
-REQUIRED = ("NAME", "loss", "sample", "COMPONENTS", "DEFAULT_NFE")
+REQUIRED = ("NAME", "COMPONENTS", "DEFAULT_NFE", "VALID_NFE", "NOISE_MODES", "DEFAULT_NOISE",
+            "loss", "sample")  # fmt: skip
+# The optional declarations and the value an objective without one has.
+OPTIONAL = {"VARIANTS": (), "NAMED_OPTIONS": {}, "TRAIN_PASSES": 1, "TIME_SAMPLINGS": (),
+            "OBS_EXTRA": 0, "TEACHER": None}  # fmt: skip
 COMPONENT_KEYS = ("distributional", "stochasticity", "supervised_iteration")
 LOADED: dict[str, ModuleType] = {}
 
@@ -90,9 +117,49 @@ def _load(name: str) -> ModuleType:
         raise ValueError(
             f"{path} declares NAME = {module.NAME!r}; it must be its file name {name!r}"
         )
-    if set(module.COMPONENTS) != set(COMPONENT_KEYS):
-        raise ValueError(f"{path}: COMPONENTS must have the keys {', '.join(COMPONENT_KEYS)}")
+    problems = _problems(module)
+    if problems:
+        raise ValueError(f"{path} is not a valid objective: {'; '.join(problems)}")
     return module
+
+
+def _strings(value) -> bool:
+    return isinstance(value, tuple) and all(isinstance(v, str) for v in value)
+
+
+def _problems(module: ModuleType) -> list[str]:
+    """What is wrong with the declarations of the objective ``module`` (empty: nothing)."""
+    out = []
+    if not isinstance(module.COMPONENTS, dict) or set(module.COMPONENTS) != set(COMPONENT_KEYS):
+        out.append(f"COMPONENTS must have the keys {', '.join(COMPONENT_KEYS)}")
+    if module.DEFAULT_NFE not in module.VALID_NFE:
+        out.append(f"DEFAULT_NFE {module.DEFAULT_NFE!r} is not in VALID_NFE")
+    if not _strings(module.NOISE_MODES) or module.DEFAULT_NOISE not in module.NOISE_MODES:
+        out.append("NOISE_MODES must be a tuple of names holding DEFAULT_NOISE")
+    if not callable(module.loss) or not callable(module.sample):
+        out.append("loss and sample must be functions")
+    if not _strings(declared(module, "VARIANTS")):
+        out.append("VARIANTS must be a tuple of names")
+    named = declared(module, "NAMED_OPTIONS")
+    if not (isinstance(named, dict) and all(isinstance(v, dict) for v in named.values())):
+        out.append("NAMED_OPTIONS must map a label to a dict of keyword arguments")
+    passes = declared(module, "TRAIN_PASSES")
+    if not (isinstance(passes, int) and passes >= 1):
+        out.append("TRAIN_PASSES must be an integer >= 1")
+    if not _strings(declared(module, "TIME_SAMPLINGS")):
+        out.append("TIME_SAMPLINGS must be a tuple of names")
+    extra = declared(module, "OBS_EXTRA")
+    if not (isinstance(extra, int) and extra >= 0):
+        out.append("OBS_EXTRA must be an integer >= 0")
+    teacher = declared(module, "TEACHER")
+    if teacher is not None and not (isinstance(teacher, str) and teacher != module.NAME):
+        out.append("TEACHER must be the name of another objective")
+    return out
+
+
+def declared(module: ModuleType, name: str):
+    """The objective ``module``'s declaration ``name`` (one of ``OPTIONAL``), or its default."""
+    return getattr(module, name, OPTIONAL[name])
 
 
 def get(name: str | ModuleType) -> ModuleType:

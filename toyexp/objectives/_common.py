@@ -5,7 +5,8 @@ Conventions (all objectives):
   ``(B, H, A)``). The network is called as ``net(obs, x, t)`` with ``x`` shaped like ``act`` and
   ``t`` of shape ``(B,)``.
 - L2 = squared error summed over every action dimension (a chunk counts as H*A dimensions),
-  L1 = absolute error summed likewise; both are then averaged over the batch.
+  L1 = absolute error summed likewise; ``loss`` returns these per-sample losses ``(B,)`` and the
+  trainer averages them over the batch (``toyexp.train.fit``; ``fit_seeds`` per seed).
 - Every random draw takes the caller's ``torch.Generator``: same generator state, same numbers.
 
 The authors' public code (``shared/reference/authors-mip``, ``mip/losses.py``) reduces otherwise;
@@ -18,7 +19,7 @@ checks it on recorded runs of their code:
   ``optimization_default.yaml``) before ``agent.py`` clips the gradient norm at
   ``grad_clip_norm`` = 10, so the clip acts at a gradient norm of 10 / loss_scale of the unscaled
   loss (0.1 or 100): the scale changes what clipping does (AdamW alone ignores it, up to eps).
-Training can take their convention instead of ours: ``toyexp.train.fit(...,
+Training can take their convention instead of ours: ``toyexp.train.OptimConfig(...,
 loss_reduction="horizon_mean", loss_scale=...)``, as ``python -m minipusht train --preset paper``
 does.
 """
@@ -45,9 +46,9 @@ class AtLeast:
 
 
 def error(pred: torch.Tensor, target: torch.Tensor, norm: str) -> torch.Tensor:
-    """Batch mean of the per-sample error summed over all non-batch dimensions.
+    """Per-sample error summed over all non-batch dimensions.
 
-    ``pred`` and ``target`` are ``(B, *act_shape)``; returns a scalar tensor.
+    ``pred`` and ``target`` are ``(B, *act_shape)``; returns ``(B,)``.
     """
     if norm not in NORMS:
         raise ValueError(f"unknown norm {norm!r}; valid norms: {', '.join(NORMS)}")
@@ -55,7 +56,7 @@ def error(pred: torch.Tensor, target: torch.Tensor, norm: str) -> torch.Tensor:
         raise ValueError(f"prediction shape {tuple(pred.shape)} != target {tuple(target.shape)}")
     diff = pred - target
     per_sample = diff.abs() if norm == "l1" else diff.square()
-    return per_sample.flatten(1).sum(dim=1).mean()
+    return per_sample.flatten(1).sum(dim=1)
 
 
 def check_batch(obs: torch.Tensor, act: torch.Tensor) -> None:

@@ -28,7 +28,7 @@ DEFAULT_NOISE = "zero"
 def loss(
     net, obs: torch.Tensor, act: torch.Tensor, *, generator=None, norm: str = "l2"
 ) -> torch.Tensor:
-    """|| pi(o, 0, 0) - a || averaged over the batch. ``generator`` is unused (no noise)."""
+    """|| pi(o, 0, 0) - a || per sample, ``(B,)``. ``generator`` is unused (no noise)."""
     check_batch(obs, act)
     return error(at_time(net, obs, torch.zeros_like(act), 0.0), act, norm)
 

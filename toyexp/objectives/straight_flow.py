@@ -44,6 +44,8 @@ DEFAULT_NFE = 1
 VALID_NFE = AtLeast(1)
 NOISE_MODES = ("zero", "gaussian")
 DEFAULT_NOISE = "zero"
+# ``straight_flow[toy_code]``: the authors' toy code's "straight flow" (see above)
+NAMED_OPTIONS = {"toy_code": {"interpolant_input": True}}
 
 
 def loss(

@@ -34,6 +34,7 @@ DEFAULT_NFE = 3
 VALID_NFE = (1, 2, 3)
 NOISE_MODES = ("zero",)
 DEFAULT_NOISE = "zero"
+TRAIN_PASSES = 3  # network passes per training step (toyexp.objectives)
 TIMES = (0.5, 0.9)
 
 
