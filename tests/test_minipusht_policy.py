@@ -1,6 +1,6 @@
 """Chunked policies: sample construction, frames, checkpoints, a tiny train + eval end to end."""
 
-from dataclasses import asdict
+from dataclasses import asdict, field, make_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +11,7 @@ from minipusht import data
 from minipusht.env import PushTEnv
 from minipusht.policies import evaluation, training
 from minipusht.policies.chunk import (
-    ADDED_FIELDS,
+    FIRST_FIELDS,
     ChunkPolicy,
     TrainConfig,
     chunk_indices,
@@ -71,16 +71,45 @@ def test_cache_key_depends_on_config_data_and_seed():
 def test_a_stored_config_that_predates_a_field_gets_the_value_it_was_trained_with():
     """A checkpoint written before ``precision`` (or ``ema_warmup``) existed was trained in
     float32 without EMA warm-up, whatever today's defaults say; its key stays the same."""
-    stored = asdict(TrainConfig(precision="fp32", ema_warmup=False))
-    for name in ADDED_FIELDS:
+    stored = asdict(TrainConfig(precision="fp32", ema_warmup=False, arch="mlp"))
+    for name in [n for n in stored if n not in FIRST_FIELDS]:
         del stored[name]
     config = TrainConfig.from_dict(stored)
-    assert config.precision == "fp32" and config.ema_warmup is False
-    assert all(getattr(config, name) == value for name, value in ADDED_FIELDS.items())
+    assert config.precision == "fp32" and config.ema_warmup is False and config.arch == "mlp"
     assert training.cache_key(config, "abc", 0) == training.cache_key(
         TrainConfig.from_dict(stored | {"precision": "fp32"}), "abc", 0
     )
     assert TrainConfig.from_dict(stored | {"precision": "bf16"}).precision == "bf16"
+
+
+def test_every_shipped_checkpoint_resolves_to_its_file_name():
+    """The cache key of each shipped checkpoint's stored config, data and seed is the key in
+    its file name: a change to the key's derivation (or to a field's default) that would
+    orphan a shipped checkpoint fails here."""
+    paths = sorted(training.SHIPPED_DIR.glob("*.pt"))
+    assert paths
+    for path in paths:
+        state = training.read_state(path)
+        config = TrainConfig.from_dict(state["config"])
+        key = training.cache_key(config, state["dataset_sha256"], state["seed"])
+        assert training.checkpoint_name(config, key) == path.name
+
+
+def test_a_new_field_at_its_default_leaves_every_cache_key_as_it_was():
+    """Adding an option is one field: with its default it changes no key (the rule of
+    ``FIRST_FIELDS``), set otherwise it does."""
+    wider = make_dataclass(
+        "WiderConfig", [("momentum", float, field(default=0.0))], bases=(TrainConfig,),
+        frozen=True,
+    )  # fmt: skip
+    for config in (TrainConfig(), TrainConfig(objective="flow", arch="mlp", steps=7)):
+        values = asdict(config)
+        before = training.cache_key(config, "abc", 3)
+        assert training.cache_key(wider(**values), "abc", 3) == before
+        assert training.cache_key(wider(**values, momentum=0.9), "abc", 3) != before
+    assert training.cache_key(TrainConfig(device="meta"), "abc", 3) == training.cache_key(
+        TrainConfig(), "abc", 3
+    )  # where it trains is not what it is
 
 
 def test_tiny_train_and_eval_end_to_end(tmp_path, monkeypatch):
@@ -197,10 +226,10 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert message in err[-1], err
 
 
-def test_the_training_device_comes_from_the_argument_then_the_environment(monkeypatch):
-    monkeypatch.delenv(training.DEVICE_VARIABLE, raising=False)
-    assert training.training_device().type == "cpu"
-    monkeypatch.setenv(training.DEVICE_VARIABLE, "tpu")
-    with pytest.raises(ValueError, match="device 'tpu' is not available here"):
-        training.training_device()
-    assert training.training_device("cpu").type == "cpu"  # the argument wins
+def test_the_training_device_is_a_config_field_checked_before_training(tmp_path):
+    """``TrainConfig.device`` says where a policy trains (no environment variable): one this
+    machine lacks is refused before any work, naming the ones it has."""
+    assert training.training_device("cpu").type == "cpu"
+    config = TrainConfig(objective="regression", hidden=8, depth=1, steps=2, device="tpu")
+    with pytest.raises(ValueError, match="device 'tpu' is not available here; valid: cpu"):
+        training.train(config, "deterministic_s0_n1000", progress=False, cache_dir=tmp_path)

@@ -2,7 +2,7 @@
 the temporal U-Net's network protocol, the EMA warm-up."""
 
 import copy
-from dataclasses import asdict, replace
+from dataclasses import asdict, fields, replace
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ import torch
 import minipusht
 from minipusht import data, report
 from minipusht.policies import evaluation, training
-from minipusht.policies.chunk import ADDED_FIELDS, ChunkPolicy, TrainConfig
+from minipusht.policies.chunk import FIRST_FIELDS, ChunkPolicy, TrainConfig
 from minipusht.studies import recipe
 from toyexp import nets, objectives, train
 
@@ -59,7 +59,8 @@ def test_recipe_config_round_trips_through_the_checkpoint_cache(tiny_demos, monk
     )
     # Every recipe field is part of the key: changing any one of them misses the cache.
     defaults = asdict(TrainConfig())
-    for name in (n for n in ADDED_FIELDS if getattr(RECIPE_CONFIG, n) != defaults[n]):
+    added = [f.name for f in fields(TrainConfig) if f.name not in FIRST_FIELDS]
+    for name in (n for n in added if getattr(RECIPE_CONFIG, n) != defaults[n]):
         changed = replace(RECIPE_CONFIG, **{name: defaults[name]})
         assert training.cache_key(changed, sha, 0) != meta["key"], name
     # A default-valued added field stays out of the key (older checkpoints keep their names).
@@ -164,7 +165,7 @@ def test_temporal_unet_satisfies_the_network_protocol(name):
         obs, act = torch.randn(5, 6, generator=gen), torch.randn(5, 8, 2, generator=gen)
         module = objectives.get(name)
         loss = module.loss(net, obs, act, generator=torch.Generator().manual_seed(2))
-        grads = torch.autograd.grad(loss, list(net.parameters()), allow_unused=True)
+        grads = torch.autograd.grad(loss.mean(), list(net.parameters()), allow_unused=True)
         out = module.sample(net, obs, (8, 2), generator=torch.Generator().manual_seed(3))
         return loss, grads, out
 
@@ -208,11 +209,11 @@ def test_ema_warmup_is_the_hand_computed_running_average():
     start = copy.deepcopy(net)
     # Recording the raw weights after each step needs a second, identical, EMA-free run.
     raw = copy.deepcopy(net)
-    train.fit("regression", raw, obs, act, steps=6, batch_size=8, lr=1e-2, seed=4,
-              progress=False, callback=lambda s, m: seen.append(copy.deepcopy(m)),
-              callback_every=1)  # fmt: skip
-    train.fit("regression", net, obs, act, steps=6, batch_size=8, lr=1e-2, seed=4,
-              progress=False, ema=0.9, ema_warmup=True)  # fmt: skip
+    config = train.OptimConfig(steps=6, batch_size=8, lr=1e-2)
+    train.fit("regression", raw, (obs, act), config, seed=4, progress=False,
+              callback=lambda s, m: seen.append(copy.deepcopy(m)), callback_every=1)  # fmt: skip
+    train.fit("regression", net, (obs, act), replace(config, ema=0.9, ema_warmup=True), seed=4,
+              progress=False)  # fmt: skip
     avg = [p.detach().clone() for p in start.parameters()]
     for n, model in enumerate(seen):
         decay = min(0.9, (1 + n) / (10 + n))

@@ -17,7 +17,7 @@ import pytest
 import torch
 from torch import nn
 
-from toyexp import nets, objectives, train
+from toyexp import batched, nets, objectives, train
 
 T_STAR = 0.9
 TWO_PASS = (
@@ -35,7 +35,7 @@ ALL = objectives.OBJECTIVES | {name: objectives.get(name) for name in objectives
 
 def obs_dim(module, base: int) -> int:
     """The observation width the objective's network needs for a task of width ``base``."""
-    return base + getattr(module, "OBS_EXTRA", 0)
+    return base + objectives.declared(module, "OBS_EXTRA")
 
 
 class ProbeNet(nn.Module):
@@ -54,8 +54,17 @@ class ProbeNet(nn.Module):
 
 
 def err(pred, target, norm):
+    """The per-sample error ``(B,)``, summed over the action dimensions."""
     d = pred - target
-    return (d.abs() if norm == "l1" else d**2).flatten(1).sum(1).mean()
+    return (d.abs() if norm == "l1" else d**2).flatten(1).sum(1)
+
+
+def fit(objective, net, obs, act, *, seed, progress=False, **kwargs):
+    """``train.fit`` with its ``OptimConfig`` fields given as keywords beside the objective's."""
+    names = train.OptimConfig.__dataclass_fields__
+    config = train.OptimConfig(**{k: v for k, v in kwargs.items() if k in names})
+    hparams = {k: v for k, v in kwargs.items() if k not in names}
+    return train.fit(objective, net, (obs, act), config, seed=seed, progress=progress, **hparams)
 
 
 def pi(net, obs, x, t):
@@ -166,7 +175,7 @@ CASES = [
 
 def teacher_kwargs(module, act_shape, device="cpu"):
     """``{"teacher": probe}`` for an objective that distils a trained network, else ``{}``."""
-    if getattr(module, "TEACHER", None) is None:
+    if objectives.declared(module, "TEACHER") is None:
         return {}
     return {"teacher": ProbeNet(act_shape, seed=321).to(device).requires_grad_(False)}
 
@@ -184,11 +193,11 @@ def test_loss_equals_equation(name, variant, act_shape, norm):
     got = objectives.get(name).loss(
         net, obs, act, generator=torch.Generator().manual_seed(5), norm=norm, **kwargs, **teacher
     )
-    got_grads = torch.autograd.grad(got, list(net.parameters()))
+    got_grads = torch.autograd.grad(got.mean(), list(net.parameters()))
     want = expected_loss(name, variant or "main", net, obs, act, 5, norm, **teacher)
     if variant is None and name == "mip_nosup":  # default variant is "printed"
         want = expected_loss(name, "printed", net, obs, act, 5, norm)
-    want_grads = torch.autograd.grad(want, list(net.parameters()))
+    want_grads = torch.autograd.grad(want.mean(), list(net.parameters()))
     # Same operations in the same order up to float32 reassociation.
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
     for a, b in zip(got_grads, want_grads, strict=True):
@@ -232,7 +241,7 @@ def test_stop_gradient_matters():
         loss = objectives.get("mip_nosup").loss(
             net, obs, act, generator=torch.Generator().manual_seed(1), variant=variant
         )
-        return torch.autograd.grad(loss, list(net.parameters()))
+        return torch.autograd.grad(loss.mean(), list(net.parameters()))
 
     printed, end_to_end = grads("printed"), grads("end_to_end")
     assert any(not torch.allclose(a, b) for a, b in zip(printed, end_to_end, strict=True))
@@ -395,7 +404,7 @@ def test_a_new_file_is_an_objective_by_name(scratch_objectives):
     torch.manual_seed(0)
     net = nets.ConditionalMLP(2, 1, hidden=16, depth=1)
     kwargs = {"steps": 300, "batch_size": 64, "lr": 1e-2, "seed": 0, "progress": False}
-    history = train.fit("halved", net, obs, act, **kwargs, scale=0.25)  # scale: to its loss
+    history = fit("halved", net, obs, act, **kwargs, scale=0.25)  # scale: to its loss
     module = objectives.get("halved")
     assert module.__name__ == "toyexp.objectives.halved" and objectives.LOADED["halved"] is module
     assert history[-1] < 1e-2 < history[0]
@@ -456,9 +465,9 @@ def test_trains_and_samples_every_declared_mode(name, act_shape):
     torch.manual_seed(0)
     net = nets.ConditionalMLP(obs_dim(module, 5), act_shape, hidden=16, depth=1)
     teacher = {}  # an untrained flow network stands in for a trained teacher
-    if getattr(module, "TEACHER", None):
+    if objectives.declared(module, "TEACHER"):
         teacher = {"teacher": nets.ConditionalMLP(5, act_shape, hidden=16, depth=1)}
-    history = train.fit(
+    history = fit(
         name, net, obs, act, steps=3, batch_size=8, lr=1e-3, seed=0, progress=False, **teacher
     )
     assert len(history) == 3 and all(torch.isfinite(torch.tensor(history)))
@@ -504,7 +513,7 @@ def test_same_seed_same_history_and_other_seed_differs():
     def run(seed, ema=None):
         torch.manual_seed(0)
         net = nets.ConditionalMLP(3, 2, hidden=16, depth=1)
-        hist = train.fit(
+        hist = fit(
             "flow",
             net,
             obs,
@@ -544,13 +553,13 @@ def test_ema_weights_are_the_running_average():
     # shuffled order only permutes a batch mean (equal up to float rounding).
     opt = torch.optim.Adam(reference.parameters(), lr=1e-2)
     for _ in range(5):
-        loss = objectives.get("regression").loss(reference, obs, act)
+        loss = objectives.get("regression").loss(reference, obs, act).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
         for a, p in zip(avg, reference.parameters(), strict=True):
             a.mul_(decay).add_((1 - decay) * p.detach())
-    train.fit(
+    fit(
         "regression",
         net,
         obs,
@@ -588,7 +597,7 @@ def test_lr_schedules_set_every_step_size(monkeypatch):
     )
     for kwargs in settings:
         net = nets.ConditionalMLP(2, 3, hidden=8, depth=1)
-        train.fit(
+        fit(
             "regression",
             net,
             obs,
@@ -608,7 +617,7 @@ def test_lr_schedules_set_every_step_size(monkeypatch):
     expected = np.where(step < 10, (step + 1) / 10, 0.1 + 0.9 * (1 - (step - 10) / 40))
     np.testing.assert_allclose(linear, 1e-2 * expected)
     with pytest.raises(ValueError, match="valid: constant, cosine, linear"):
-        train.fit(
+        fit(
             "regression",
             net,
             obs,
@@ -631,11 +640,17 @@ def test_bf16_precision_runs_the_loss_in_bfloat16_and_keeps_float32_weights():
         torch.manual_seed(0)
         net = nets.ConditionalMLP(2, 3, hidden=16, depth=1)
         dtypes = []
-        net.out.register_forward_hook(lambda m, i, o: dtypes.append(o.dtype))
-        history = train.fit(
-            "flow", net, obs, act, steps=20, batch_size=16, lr=1e-3, seed=0,
-            precision=precision, progress=False,
-        )  # fmt: skip
+        linear = (nn.Linear, batched.StackedLinear)  # fit trains a stack of one (toyexp.batched)
+        hook = nn.modules.module.register_module_forward_hook(
+            lambda m, i, o: dtypes.append(o.dtype) if isinstance(m, linear) else None
+        )
+        try:
+            history = fit(
+                "flow", net, obs, act, steps=20, batch_size=16, lr=1e-3, seed=0,
+                precision=precision, progress=False,
+            )  # fmt: skip
+        finally:
+            hook.remove()
         return history, set(dtypes), net
 
     h32, d32, n32 = run("fp32")
@@ -648,7 +663,7 @@ def test_bf16_precision_runs_the_loss_in_bfloat16_and_keeps_float32_weights():
     # loss, before the weights drift apart, agrees to a few per cent.
     assert h16[0] == pytest.approx(h32[0], rel=0.05)
     with pytest.raises(ValueError, match="valid: fp32, bf16"):
-        train.fit("flow", n16, obs, act, steps=1, batch_size=8, lr=1e-3, seed=0, precision="fp16")
+        fit("flow", n16, obs, act, steps=1, batch_size=8, lr=1e-3, seed=0, precision="fp16")
 
 
 def test_bad_inputs_raise_clear_errors():
@@ -672,7 +687,7 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="valid: film, concat"):
         nets.ConditionalMLP(2, 3, cond="attention")
     with pytest.raises(ValueError, match="equal N"):
-        train.fit("mip", net, obs, torch.zeros(3, 3), steps=1, batch_size=2, lr=1e-3, seed=0)
+        fit("mip", net, obs, torch.zeros(3, 3), steps=1, batch_size=2, lr=1e-3, seed=0)
 
 
 @pytest.mark.parametrize("cond", ["film", "concat"])

@@ -238,7 +238,7 @@ def test_toy_code_straight_flow_option_matches_its_equation():
     replay = torch.Generator().manual_seed(4)
     z = torch.randn(act.shape, generator=replay)
     t = torch.rand(5, generator=replay)[:, None]
-    want = (net(obs, t * act + (1 - t) * z, torch.zeros(5)) - act).square().sum(1).mean()
+    want = (net(obs, t * act + (1 - t) * z, torch.zeros(5)) - act).square().sum(1)  # (B,)
     torch.testing.assert_close(got, want)
     a = torch.zeros(5, 2)
     for k in range(3):

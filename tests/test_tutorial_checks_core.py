@@ -90,7 +90,7 @@ def test_guard_sees_globals_closures_and_runtime_calls():
     with pytest.raises(AssertionError, match="calls a library objective"):
         guard.call_own(at_runtime, net, obs, act, torch.Generator())
     # the mask is lifted afterwards
-    assert torch.isfinite(mip.loss(net, obs, act, generator=torch.Generator().manual_seed(0)))
+    assert torch.isfinite(mip.loss(net, obs, act, generator=torch.Generator().manual_seed(0))).all()
 
 
 # --- notebook 00 ----------------------------------------------------------------------------
@@ -166,8 +166,8 @@ def test_flow_loss_and_sample_checks():
     library = objectives.get("flow")
     assert torch.allclose(
         flow_loss(net, obs, act, torch.Generator().manual_seed(3)),
-        library.loss(net, obs, act, generator=torch.Generator().manual_seed(3)),
-    )
+        library.loss(net, obs, act, generator=torch.Generator().manual_seed(3)).mean(),
+    )  # the lab's loss is the batch mean of the library's per-sample losses
     assert torch.allclose(
         flow_sample(net, obs, (3,), 4, torch.Generator().manual_seed(3)),
         library.sample(net, obs, 3, nfe=4, generator=torch.Generator().manual_seed(3)),

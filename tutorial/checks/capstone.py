@@ -10,7 +10,8 @@ and grades what the library's consumers rely on:
   calls a library objective's; ``toyexp.objectives._common``'s helpers are allowed);
 * the interface: the flags are booleans, ``DEFAULT_NFE`` is one of ``VALID_NFE``, the docstring
   states the method;
-* ``loss``: a differentiable scalar for single actions and for chunks ``(B, H, A)``, every random
+* ``loss``: differentiable per-sample losses ``(B,)`` for single actions and for chunks
+  ``(B, H, A)`` (the trainer averages them), every random
   draw from ``generator`` (same generator state, same loss, whatever the global seed);
 * ``sample``: ``(B, *act_shape)`` for every ``nfe`` and noise mode it declares, reproducible
   from ``generator`` alike;
@@ -137,12 +138,14 @@ def check_loss(module) -> None:
                 module.loss(net, obs, act, generator=torch.Generator().manual_seed(7), norm="l2")
             )
         value = values[0]
-        assert torch.is_tensor(value) and value.dim() == 0, (
-            f"loss must return a scalar tensor (act shape {shape}), got "
-            f"{getattr(value, 'shape', type(value))}"
+        assert torch.is_tensor(value) and tuple(value.shape) == (obs.shape[0],), (
+            f"loss must return the per-sample losses, shape ({obs.shape[0]},) (act shape "
+            f"{shape}), got {tuple(getattr(value, 'shape', ())) or type(value)}: sum the error "
+            "over the action dimensions, not over the batch (toyexp.objectives._common.error)"
         )
+        value = value.mean()
         assert torch.isfinite(value), f"loss is not finite for act shape {shape}"
-        assert torch.equal(values[0], values[1]), (
+        assert torch.equal(values[0].mean(), values[1].mean()), (
             "the loss changed with the global random state: draw every random number from "
             "`generator` (e.g. torch.randn(act.shape, generator=generator)), so that fit's seed "
             "fixes the run"
@@ -251,7 +254,8 @@ def check_cli(name: str) -> None:
 def _trained(name: str, data, steps: int, seed: int = 0):
     torch.manual_seed(seed)
     net = nets.ConditionalMLP(1, 1, hidden=64, depth=2)
-    train.fit(name, net, *data, steps=steps, batch_size=256, lr=2e-3, seed=seed, progress=False)
+    config = train.OptimConfig(steps=steps, batch_size=256, lr=2e-3)
+    train.fit(name, net, data, config, seed=seed, progress=False)
     return net
 
 

@@ -36,10 +36,15 @@ def _sq(pred, target):
 
 
 def _as_objective(name: str, loss) -> types.ModuleType:
-    """A stand-in objective module for ``train.fit`` whose loss is the student's."""
+    """A stand-in objective module for ``train.fit`` whose loss is the student's. The lab's
+    losses are batch means (a scalar, as the lab asks); ``fit`` takes per-sample losses
+    ``(B,)``: the scalar repeated B times has the same mean and gradient, on ``fit``'s one path
+    for this one network (``toyexp.train``)."""
     module = types.ModuleType(name)
     module.NAME = name
-    module.loss = lambda net, obs, act, generator=None: loss(net, obs, act, generator)
+    module.loss = lambda net, obs, act, generator=None: loss(net, obs, act, generator).expand(
+        obs.shape[0]
+    )
     return module
 
 
@@ -51,8 +56,8 @@ def _train(loss, steps: int, seed: int = 0):
     obs, act = _toy()
     torch.manual_seed(seed)
     net = nets.ConditionalMLP(1, 1, hidden=64, depth=2)
-    train.fit(_as_objective("student", loss), net, obs, act, steps=steps, batch_size=256,
-              lr=2e-3, seed=seed, progress=False)  # fmt: skip
+    config = train.OptimConfig(steps=steps, batch_size=256, lr=2e-3)
+    train.fit(_as_objective("student", loss), net, (obs, act), config, seed=seed, progress=False)
     return net
 
 
@@ -159,8 +164,8 @@ def check_mip_loss(student_loss) -> None:
         net, obs, act = _setup(seed, shape)
         want = objectives.get("mip").loss(
             net, obs, act, generator=torch.Generator().manual_seed(seed)
-        )
-        first_only = objectives.get("regression").loss(net, obs, act)
+        ).mean()  # the batch mean of the library's per-sample losses
+        first_only = objectives.get("regression").loss(net, obs, act).mean()
         got = call_own(
             student_loss, net, obs, act, torch.Generator().manual_seed(seed), what="my_mip_loss"
         )
@@ -202,7 +207,7 @@ def check_mip_lab(student_loss, student_sample, steps: int = 600) -> None:
 def grade_trained_mip(student_loss, student_sample, steps: int = 600) -> None:
     """The training half of ``check_mip_lab``: the trained toy against the library's."""
     mip = objectives.get("mip")
-    reference = _train(lambda net, obs, act, g: mip.loss(net, obs, act, generator=g), steps)
+    reference = _train(lambda net, obs, act, g: mip.loss(net, obs, act, generator=g).mean(), steps)
     o = torch.tensor(PROBE)[:, None]
     want = mip.sample(reference, o, 1)
     net = call_own(_train, student_loss, steps, what="training with my_mip_loss")

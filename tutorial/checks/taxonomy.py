@@ -24,7 +24,7 @@ def check_regression_loss(student_loss) -> None:
     library's objectives."""
     for seed in (0, 1):
         net, obs, act = _batch(seed)
-        want = objectives.get("regression").loss(net, obs, act)
+        want = objectives.get("regression").loss(net, obs, act).mean()  # the batch mean
         got = call_own(student_loss, net, obs, act, what="my_regression_loss")
         assert torch.is_tensor(got) and got.dim() == 0, "return a scalar tensor"
         if torch.allclose(got, want / act.shape[1], rtol=1e-4):
