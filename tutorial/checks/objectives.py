@@ -162,9 +162,11 @@ def check_mip_loss(student_loss) -> None:
     ``z = torch.randn(act.shape, generator=generator)``; equal weights on the two terms."""
     for seed, shape in ((0, (3,)), (1, (4, 2))):
         net, obs, act = _setup(seed, shape)
-        want = objectives.get("mip").loss(
-            net, obs, act, generator=torch.Generator().manual_seed(seed)
-        ).mean()  # the batch mean of the library's per-sample losses
+        want = (
+            objectives.get("mip")
+            .loss(net, obs, act, generator=torch.Generator().manual_seed(seed))
+            .mean()
+        )  # the batch mean of the library's per-sample losses
         first_only = objectives.get("regression").loss(net, obs, act).mean()
         got = call_own(
             student_loss, net, obs, act, torch.Generator().manual_seed(seed), what="my_mip_loss"
