@@ -25,7 +25,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from minipusht.bench import _random_run, _timed
+from minipusht.bench import _optim, _random_run, _timed
 
 NETWORKS = (
     {"arch": "mlp", "hidden": 128, "depth": 3, "precision": "fp32"},  # before the search
@@ -61,10 +61,10 @@ def training_roofline(steps: int = 200) -> list[dict]:
     for objective in ("regression", "mip"):
         for changes in NETWORKS:
             config = replace(TrainConfig(objective=objective), **changes)
-            obs, act, net, kw = _random_run(config)
-            kw["precision"] = config.precision
-            fit(objective, net, obs, act, steps=20, **kw)  # warm-up
-            seconds = _timed(lambda: fit(objective, net, obs, act, steps=steps, **kw))  # noqa: B023
+            data, net, kw = _random_run(config)
+            fit(objective, net, data, _optim(config, 20), **kw)  # warm-up
+            timed = _optim(config, steps)
+            seconds = _timed(lambda: fit(objective, net, data, timed, **kw))  # noqa: B023
             flop = flop_per_step(config)
             out.append({
                 "network": f"{objective} {_net_name(config)} {config.precision}",
@@ -122,14 +122,15 @@ def conv_bound(objective: str, steps: int = 20, repeats: int = 5) -> dict:
     from toyexp.train import fit
 
     config = TrainConfig(objective=objective)
-    obs, act, net, kw = _random_run(config)
+    (obs, act), net, kw = _random_run(config)
     convolutions = conv_replay(objective, net, obs[: config.batch_size], act[: config.batch_size])
     with FlopCounterMode(display=False) as counter:
         convolutions()
-    fit(objective, net, obs, act, steps=steps, **kw)  # warm-up
+    timed = _optim(config, steps)
+    fit(objective, net, (obs, act), timed, **kw)  # warm-up
     step_s, conv_s = [], []
     for _ in range(repeats):
-        step_s.append(_timed(lambda: fit(objective, net, obs, act, steps=steps, **kw)) / steps)
+        step_s.append(_timed(lambda: fit(objective, net, (obs, act), timed, **kw)) / steps)
         start = time.perf_counter()
         for _ in range(steps):
             convolutions()

@@ -19,10 +19,10 @@ def _tiny():
 def _step_conv_flop(objective: str, net, obs, act) -> int:
     """FLOP of the convolution operators (forward and backward) in one loss + backward."""
     with FlopCounterMode(display=False) as counter:
-        loss = objectives.get(objective).loss(
+        losses = objectives.get(objective).loss(
             net, obs, act, generator=torch.Generator().manual_seed(0)
         )
-        loss.backward()
+        losses.mean().backward()  # per-sample losses (B,), averaged as fit does
     counts = counter.get_flop_counts()["Global"]
     return sum(flop for op, flop in counts.items() if "convolution" in str(op))
 

@@ -91,7 +91,7 @@ def test_guard_sees_globals_closures_and_runtime_calls():
     with pytest.raises(AssertionError, match="calls the library .*mip.loss.* at run time"):
         guard.call_without(at_runtime, obj_checks.LAB, net, obs, act, torch.Generator(), what="it")
     # the hook is lifted afterwards
-    assert torch.isfinite(mip.loss(net, obs, act, generator=torch.Generator().manual_seed(0)))
+    assert torch.isfinite(mip.loss(net, obs, act, generator=torch.Generator().manual_seed(0))).all()
 
 
 # --- notebook 00 ----------------------------------------------------------------------------
@@ -167,8 +167,8 @@ def test_flow_loss_and_sample_checks():
     library = objectives.get("flow")
     assert torch.allclose(
         flow_loss(net, obs, act, torch.Generator().manual_seed(3)),
-        library.loss(net, obs, act, generator=torch.Generator().manual_seed(3)),
-    )
+        library.loss(net, obs, act, generator=torch.Generator().manual_seed(3)).mean(),
+    )  # the lab's loss is the batch mean of the library's per-sample losses
     assert torch.allclose(
         flow_sample(net, obs, (3,), 4, torch.Generator().manual_seed(3)),
         library.sample(net, obs, 3, nfe=4, generator=torch.Generator().manual_seed(3)),
