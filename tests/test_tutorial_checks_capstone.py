@@ -50,7 +50,10 @@ def test_the_librarys_objectives_are_refused_by_name_path_and_identity(write_obj
 
     def re_export(text):  # the reference's docstring over MIP's own functions
         doc = text[: text.index("import torch")]
-        imports = "from toyexp.objectives.mip import COMPONENTS, DEFAULT_NFE, loss, sample\n"
+        imports = (
+            "from toyexp.objectives.mip import (COMPONENTS, DEFAULT_NFE, DEFAULT_NOISE, "
+            "NOISE_MODES, VALID_NFE, loss, sample)\n"
+        )
         return doc + imports + "NAME = 'reexport'\n"
 
     with pytest.raises(AssertionError, match="loss is the library's .*toyexp.objectives.mip.loss"):
