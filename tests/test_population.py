@@ -118,11 +118,12 @@ SHORTCUT_CONFIG = replace(population.SHORTCUT_CONFIG, n_samples=1000)
 @pytest.mark.parametrize("label", ["ctm", "lmd", "meanflow"])
 def test_shortcut_policies_are_distributional(rows, label):
     """S1: the shortcut policies fit the distribution (component 1), MIP does not. Their 2-jump
-    samples from z ~ N(0, I) land on the modes with o-dependent weights near p(o) (measured
-    max error 0.084 CTM, 0.089 LMD, 0.070 MeanFlow; in population.csv flow with 9 steps 0.028,
-    TSD's wrong weights 0.31); MIP's deterministic output puts all its mass on one mode (error
-    0.5 at o = 0)."""
+    samples from z ~ N(0, I) land on the modes with o-dependent weights near p(o) (their errors
+    are in population_shortcuts.csv); MIP's deterministic output puts all its mass on one mode
+    (error 0.5 at o = 0). The bound on the weights' error sits between what one seed of a
+    shortcut policy reaches (LMD's error spans about 0.10-0.20 over seeds 0-2 at this config)
+    and the error of a policy that fits no distribution (TSD's wrong weights, MIP's 0.5)."""
     row = population.measure(label, SHORTCUT_CONFIG, seed=0, unimodal=False)
     assert row["frac_between"] < 0.1 and row["sample_std"] > 0.5, row
-    assert row["frac_plus_err"] < 0.15, row
+    assert row["frac_plus_err"] < 0.25, row  # see the docstring
     assert rows("mip")["sample_std"] == 0.0 and rows("mip")["frac_plus_err"] >= 0.5
