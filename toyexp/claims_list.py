@@ -207,7 +207,8 @@ CLAIMS = [
         "P1", "Push-T state: regression ≈ flow ≈ MIP (appendix table, score, best checkpoint / "
         "average of the last 5: 0.92-0.95 / 0.83-0.89, 0.91-0.98 / 0.89-0.95, 0.94-0.97 / "
         "0.92-0.95)",
-        "U-Net recipe, 10k steps (4-8 min per policy on one core), 3 seeds x 100 episodes, "
+        "U-Net recipe, 10k steps (minutes per policy: `python -m minipusht.bench --roofline`), "
+        "3 seeds x 100 episodes on the validation states (the held-out rerun is pending), "
         "score: MIP 0.972, flow 0.963, regression 0.899, SF 0.890, RR 0.830; flow and MIP "
         "better than regression, paired. At 20k steps: regression 0.954, flow 0.984, flow "
         "+0.031 [+0.022, +0.039].",
