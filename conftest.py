@@ -15,11 +15,19 @@ from pathlib import Path
 
 import pytest
 
+from tutorial.checks import QUICK_ENV
+
 # One OpenMP / BLAS thread in every process the suite starts (the notebooks' kernels, the
 # command-line subprocesses, the cluster's workers): the xdist workers already share the cores,
 # and the tiny networks run fastest on one thread each. Set before torch is first imported.
 for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
+
+# The tiny budget of the graders that train for minutes (the Push-T lab of notebook 06): under
+# the suite, in the tests and in the notebooks' kernels (which inherit this environment), they
+# check their machinery and grade no score. `TUTORIAL_QUICK=0 python -m pytest ...` runs the
+# full lab; `python -m tutorial.grade` always does.
+os.environ.setdefault(QUICK_ENV, "1")
 
 # The suite is sized for the project's two-core machines: every worker imports torch and
 # collects the whole suite, and the notebooks' kernels come on top of the workers.

@@ -14,7 +14,7 @@ from minipusht import studies
 from minipusht.config_options import add_config_options as _add_config_options
 from minipusht.config_options import train_config as _train_config
 from minipusht.expert import STYLES
-from toyexp import cli, cluster, files, records
+from toyexp.plumbing import cli, cluster, files, records
 
 
 def _collect(args: argparse.Namespace) -> None:
@@ -155,8 +155,8 @@ def _zoo(args: argparse.Namespace) -> None:
 
 
 def _device(text: str) -> str:
-    """An argparse ``type``: a device this machine has (``toyexp.train.training_device``)."""
-    from toyexp.train import training_device
+    """An argparse ``type``: a device this machine has (``toyexp.gcp.train.training_device``)."""
+    from toyexp.gcp.train import training_device
 
     try:
         return str(training_device(text))

@@ -131,7 +131,7 @@ def _timed(fn) -> float:
 
 def _optim(config, steps: int):
     """The optimisation timed for ``config``: its batch, rate and precision for ``steps``."""
-    from toyexp.train import OptimConfig
+    from toyexp.gcp.train import OptimConfig
 
     return OptimConfig(steps=steps, batch_size=config.batch_size, lr=config.lr,
                        precision=config.precision)  # fmt: skip
@@ -160,8 +160,8 @@ def shortcut_costs(steps: int = 200) -> list[dict]:
     from dataclasses import replace
 
     from minipusht.policies.chunk import ChunkPolicy, TrainConfig
-    from toyexp import objectives
-    from toyexp.train import fit
+    from toyexp.gcp import objectives
+    from toyexp.gcp.train import fit
 
     per_run, full = {}, TrainConfig().steps
     for objective in ("mip", "flow", "ctm", "lmd", "meanflow"):
@@ -191,7 +191,7 @@ def _fit_rate(changes: dict, threads: int, steps: int) -> float:
     import torch
 
     from minipusht.policies.chunk import TrainConfig
-    from toyexp.train import fit
+    from toyexp.gcp.train import fit
 
     torch.set_num_threads(threads)
     config = replace(TrainConfig(objective="regression"), **changes)

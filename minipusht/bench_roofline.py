@@ -4,7 +4,7 @@
 In one run: the machine (CPU model and PyTorch's CPU capability, e.g. AVX2 or AVX512), the
 single-thread float32 and bfloat16 matmul peaks, then for the default network before the recipe
 search (MLP 128 x 3), the search's best MLP (256 x 4) and the recipe's temporal U-Net, trained
-by ``toyexp.train.fit`` for regression and MIP: steps/s, counted FLOP per step, GFLOP/s, the
+by ``toyexp.gcp.train.fit`` for regression and MIP: steps/s, counted FLOP per step, GFLOP/s, the
 fraction of its precision's peak and the minutes per ``TrainConfig().steps`` steps.
 
 Beside the U-Net's figures, a measured bound: its convolutions alone (every convolution call of
@@ -38,8 +38,9 @@ NETWORKS = (
 
 def machine() -> str:
     """The CPU's model name and PyTorch's CPU capability, the kernel family its operators
-    dispatch to (``AVX2``, ``AVX512``, ...): ``toyexp.records.machine()``'s first two fields."""
-    from toyexp.records import machine as recorded
+    dispatch to (``AVX2``, ``AVX512``, ...): ``toyexp.plumbing.records.machine()``'s first two
+    fields."""
+    from toyexp.plumbing.records import machine as recorded
 
     made_on = recorded()
     return f"{made_on['cpu']}, PyTorch CPU capability {made_on['cpu_capability']}"
@@ -51,11 +52,11 @@ def _net_name(config) -> str:
 
 
 def training_roofline(steps: int = 200) -> list[dict]:
-    """Steps/s and GFLOP/s of ``toyexp.train.fit`` for regression and MIP and each of
+    """Steps/s and GFLOP/s of ``toyexp.gcp.train.fit`` for regression and MIP and each of
     ``NETWORKS`` (random data of the Push-T shapes; one thread)."""
     from minipusht.policies.chunk import TrainConfig
     from minipusht.policies.training import flop_per_step
-    from toyexp.train import fit
+    from toyexp.gcp.train import fit
 
     out = []
     for objective in ("regression", "mip"):
@@ -83,7 +84,7 @@ def conv_replay(objective: str, net: nn.Module, obs: torch.Tensor, act: torch.Te
     random input of its recorded shape (requiring a gradient where the recorded input did) and
     backward from a random output gradient (inputs seeded; weight gradients accumulate in
     ``net``)."""
-    from toyexp import objectives
+    from toyexp.gcp import objectives
 
     calls, hooks = [], []
     for module in net.modules():
@@ -119,7 +120,7 @@ def conv_bound(objective: str, steps: int = 20, repeats: int = 5) -> dict:
     timed in turn ``repeats`` times, and the FLOP of both (``torch.utils.flop_counter``)."""
     from minipusht.policies.chunk import TrainConfig
     from minipusht.policies.training import flop_per_step
-    from toyexp.train import fit
+    from toyexp.gcp.train import fit
 
     config = TrainConfig(objective=objective)
     (obs, act), net, kw = _random_run(config)

@@ -1,5 +1,6 @@
 """The ``python -m minipusht train`` options: one ``--field`` per ``TrainConfig`` field, built
-from the fields' metadata (``toyexp.cli.add_dataclass_options``), and the config they name."""
+from the fields' metadata (``toyexp.plumbing.cli.add_dataclass_options``), and the config they
+name."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ def train_config(args: argparse.Namespace):
     """The ``TrainConfig`` of ``train``'s options: ``--preset``'s values, then every field given;
     ``ValueError`` (listing the valid ones) for a variant the objective does not have."""
     from minipusht.policies.chunk import PRESETS, TrainConfig
-    from toyexp import cli, objectives
+    from toyexp.gcp import objectives
+    from toyexp.plumbing import cli
 
     given = cli.dataclass_values(args, TrainConfig)
     objective = given.get("objective", TrainConfig.objective)
@@ -31,6 +33,6 @@ def add_config_options(p: argparse.ArgumentParser) -> None:
     """One ``--field`` per ``TrainConfig`` field (default: the field's default), so that every
     config ``load_policy`` can name can be trained from the command line."""
     from minipusht.policies.chunk import TrainConfig
-    from toyexp import cli
+    from toyexp.plumbing import cli
 
     cli.add_dataclass_options(p, TrainConfig)

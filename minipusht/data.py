@@ -33,16 +33,18 @@ from tqdm.auto import tqdm
 
 from minipusht import ENV_ID
 from minipusht.expert import STYLES, Expert, ExpertConfig, run_episode
-from toyexp import files
+from toyexp.plumbing import files
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 ARRAY_KEYS = ("states", "actions", "intended", "coverage", "episode_ends", "reset_seeds", "meta")
 # Tags that keep the seed streams of data collection and evaluation apart (3 is the
 # deterministic study's own reset stream, ``minipusht.studies.deterministic.DET_STREAM``).
 # VALIDATION_STREAM is the one evaluation stream there was before the test stream: the states
-# the committed recipe search chose the training recipe on.
+# the committed recipe search chose the training recipe on. GRADING_STREAM holds the states the
+# Push-T lab of the tutorial is graded on (``tutorial/checks/minipusht.py``): no notebook shows
+# them and no result is reported on them, so that a lab answer cannot be tuned to them.
 DATA_STREAM, EXPERT_STREAM, VALIDATION_STREAM = 0, 1, 2
-TEST_STREAM, SAMPLING_STREAM = 4, 5
+TEST_STREAM, SAMPLING_STREAM, GRADING_STREAM = 4, 5, 6
 
 
 def stream_seed(stream: int, seed: int, index: int) -> int:
@@ -308,6 +310,12 @@ def test_reset_seeds(seed: int, episodes: int) -> list[int]:
     number (``evaluation.evaluate``'s default), disjoint from the validation and demonstration
     streams (``tests/test_minipusht_evaluation.py``)."""
     return [stream_seed(TEST_STREAM, seed, i) for i in range(episodes)]
+
+
+def grading_reset_seeds(seed: int, episodes: int) -> list[int]:
+    """Reset seeds of graded episode 0..episodes-1: the hidden states of the tutorial's Push-T
+    lab (``GRADING_STREAM``), disjoint from every other stream."""
+    return [stream_seed(GRADING_STREAM, seed, i) for i in range(episodes)]
 
 
 def expert_success(style: str, episodes: int = 100, seed: int = 0, progress: bool = True) -> dict:

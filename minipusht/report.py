@@ -1,6 +1,6 @@
 """Study results: mean ± std over seeds, the closed-loop columns of a row, bar charts and
 figures (Agg backend), and where results go. CSV files and the ``run.txt`` record are
-``toyexp.records``' (re-exported here as ``write_csv``, ``read_csv``).
+``toyexp.plumbing.records``' (re-exported here as ``write_csv``, ``read_csv``).
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from toyexp import files, records
-from toyexp.records import read_csv, write_csv
+from toyexp.plumbing import files, records
+from toyexp.plumbing.records import read_csv, write_csv
 
 __all__ = [
     "OUTPUTS_DIR",

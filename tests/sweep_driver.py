@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from toyexp import cli, files, sweep
+from toyexp.plumbing import cli, files, sweep
 
 
 def mark(task: tuple[str, int, float]) -> int:

@@ -7,7 +7,7 @@ and wrote to ``tests/data/authors_reference.npz`` every random number their code
 loss, its gradient with respect to every parameter, and their sampler outputs. Here the same
 inputs and the same draws go through our objectives (``replay``; a conversion may rearrange the
 draws, e.g. their two uniforms into our (2, B) time pair). Our ``loss`` returns per-sample
-losses, theirs the batch mean: the mean of ours (the one ``toyexp.train.fit`` minimises) is
+losses, theirs the batch mean: the mean of ours (the one ``toyexp.gcp.train.fit`` minimises) is
 compared. Each result must equal theirs to a relative 1e-6, directly or after the one
 conversion in ``CONVERSIONS`` (samplers: ``SAMPLERS``), and every conversion's wording must
 appear in that objective's own docstring, so the docstring and this test cannot drift apart.
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import torch
 
-from toyexp.objectives import (
+from toyexp.gcp.objectives import (
     _common,
     ctm,
     flow,

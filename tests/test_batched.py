@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from toyexp import batched, nets, objectives, train
+from toyexp.gcp import batched, nets, objectives, train
 
 SEEDS = [3, 4, 5]
 # Every option that touches the update: EMA with warm-up, AdamW, a schedule with warm-up, and

@@ -5,7 +5,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from minipusht.bench_roofline import conv_replay, machine
-from toyexp import nets, objectives
+from toyexp.gcp import nets, objectives
 
 
 def _tiny():

@@ -1,6 +1,7 @@
-"""The claims registry (``toyexp.claims``) against the README and the tree: the README's table is
-the registry's, every claim ID appears once, and every command, result file and notebook a row
-names exists (commands are parsed by their own CLI's parser, so a renamed option fails here)."""
+"""The claims registry (``toyexp.plumbing.claims``) against the README and the tree: the README's
+table is the registry's, every claim ID appears once, and every command, result file and notebook
+a row names exists (commands are parsed by their own CLI's parser, so a renamed option fails
+here)."""
 
 import importlib.util
 import re
@@ -10,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from toyexp import claims
-from toyexp.claims_list import CLAIMS
+from toyexp.plumbing import claims
+from toyexp.plumbing.claims_list import CLAIMS
 
 IDS = ["T1", "T2", "T3", "T4", "E1", "E2", "E3", "M1", "M2", "M3", "C1", "C2", "C3", "C4",
        "A1", "A2", "A3", "A4", "R1", "R2", "P1", "P2", "P3", "P4", "P5", "D1", "S1"]  # fmt: skip
@@ -19,7 +20,8 @@ CLAIMS_MD = claims.REPO.parent / "shared" / "CLAIMS.md"  # beside a checkout, wh
 
 
 def test_the_readme_claims_table_is_the_registrys():
-    """Edit ``toyexp/claims_list.py``, then ``python -m toyexp.claims --write``."""
+    """Edit ``toyexp/plumbing/claims_list.py``, then ``python -m toyexp.plumbing.claims
+    --write``."""
     assert claims.readme_table(claims.README.read_text()) == claims.table()
 
 

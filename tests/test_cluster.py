@@ -1,5 +1,5 @@
-"""Sweeps on a real dask ``LocalCluster`` (``toyexp.cluster``): two worker processes, each with
-its own working directory and its own empty checkpoint cache (``MINIPUSHT_CACHE_DIR``), so a
+"""Sweeps on a real dask ``LocalCluster`` (``toyexp.plumbing.cluster``): two worker processes, each
+with its own working directory and its own empty checkpoint cache (``MINIPUSHT_CACHE_DIR``), so a
 checkpoint written on the wrong disk never reaches the caller and fails the test.
 
 Checked: the zoo's checkpoints come back into the caller's cache equal to a serial run's; a
@@ -31,7 +31,7 @@ import dask  # noqa: E402
 
 from minipusht.policies import training, zoo  # noqa: E402
 from minipusht.policies.chunk import TrainConfig  # noqa: E402
-from toyexp import cluster, sweep  # noqa: E402
+from toyexp.plumbing import cluster, sweep  # noqa: E402
 
 # The functions below run inside the workers (client.run): ship them by value, not by a module
 # name the workers cannot import.

@@ -15,7 +15,7 @@ import torch
 from minipusht import data
 from minipusht.policies import training
 from minipusht.policies.chunk import TrainConfig
-from toyexp import files, records
+from toyexp.plumbing import files, records
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE = Path(__file__).parent / "data" / "pusht_reference.npz"
@@ -55,7 +55,7 @@ def test_an_exception_inside_an_atomic_write_keeps_the_old_file(tmp_path):
 
 HOLD = """
 import sys, time
-from toyexp import files
+from toyexp.plumbing import files
 with files.hold(sys.argv[1]):
     print("held", flush=True)
     time.sleep(float(sys.argv[2]))

@@ -1,4 +1,4 @@
-"""The loss conventions of ``toyexp.train.fit``: ours (summed over the chunk) and the authors'
+"""The loss conventions of ``toyexp.gcp.train.fit``: ours (summed over the chunk) and the authors'
 (averaged over the horizon, times a loss scale, before clipping), and ``--preset paper``."""
 
 import copy
@@ -8,7 +8,7 @@ import torch
 
 from minipusht.policies.chunk import PRESETS, TrainConfig
 from minipusht.policies.training import cache_key
-from toyexp import batched, nets, train
+from toyexp.gcp import batched, nets, train
 
 H, A = 4, 2
 

@@ -93,7 +93,8 @@ def test_evaluate_starts_from_the_test_states_by_default():
 def test_the_validation_and_test_streams_are_disjoint_from_each_other_and_the_rest():
     """For seeds 0-2 and 2000 episodes each, no reset seed is in two of: validation (the states
     the recipe was chosen on), test, the deterministic study's stream, the demonstrations'
-    reset seeds (every shipped dataset and 4000 data-stream attempts per seed)."""
+    reset seeds (every shipped dataset and 4000 data-stream attempts per seed), the tutorial
+    lab's hidden grading states."""
     seeds, n = range(3), 2000
 
     def of(stream: int, items: int = n) -> set[int]:
@@ -103,10 +104,12 @@ def test_the_validation_and_test_streams_are_disjoint_from_each_other_and_the_re
     streams = {
         "validation": {x for s in seeds for x in data.validation_reset_seeds(s, n)},
         "test": {x for s in seeds for x in data.test_reset_seeds(s, n)},
+        "grading": {x for s in seeds for x in data.grading_reset_seeds(s, n)},
         "deterministic study": of(deterministic.DET_STREAM),
         "demonstrations": shipped | of(data.DATA_STREAM, 2 * n),
     }
-    assert len(streams["test"]) == len(streams["validation"]) == len(seeds) * n
+    assert len(streams["test"]) == len(streams["validation"]) == len(streams["grading"])
+    assert len(streams["test"]) == len(seeds) * n
     names = list(streams)
     for i, a in enumerate(names):
         for b in names[i + 1 :]:

@@ -13,7 +13,7 @@ from minipusht import data, report
 from minipusht.policies import evaluation, training
 from minipusht.policies.chunk import FIRST_FIELDS, ChunkPolicy, TrainConfig
 from minipusht.studies import recipe
-from toyexp import nets, objectives, train
+from toyexp.gcp import loop, nets, objectives, train
 
 plain_evaluate = evaluation.evaluate
 
@@ -223,8 +223,8 @@ def test_ema_warmup_is_the_hand_computed_running_average():
                                                                     strict=True)]  # fmt: skip
     for a, p in zip(avg, net.parameters(), strict=True):
         torch.testing.assert_close(p.detach(), a)
-    assert train.ema_decay(0, 0.999, True) == pytest.approx(0.1)
-    assert train.ema_decay(10_000, 0.999, True) == 0.999
+    assert loop.ema_decay(0, 0.999, True) == pytest.approx(0.1)
+    assert loop.ema_decay(10_000, 0.999, True) == 0.999
 
 
 def test_the_contenders_are_drawn_against_time(tmp_path):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import minipusht  # noqa: F401  (registers minipusht/PushT-v0)
-from toyexp import files
+from toyexp.plumbing import files
 
 REFERENCE = files.read_npz(  # one line naming the file and the fix if it is truncated
     Path(__file__).parent / "data" / "pusht_reference.npz",

@@ -16,7 +16,7 @@ from minipusht.studies.clusters import gaussian_separation, separation
 from minipusht.studies.diversity import route, winding
 from minipusht.studies.lipschitz import measure
 from minipusht.studies.stabilise import TWO_PASS, two_pass
-from toyexp.records import read_csv
+from toyexp.plumbing.records import read_csv
 
 SMALL = "deterministic_s0_n200"
 
@@ -48,6 +48,23 @@ def test_off_manifold_norm_is_the_distance_to_the_span():
     # k >= D spans everything: the reason k must stay well below the chunk's 32 dimensions.
     full = rng.normal(size=(2, 8, 8))
     np.testing.assert_allclose(probe.off_manifold_norm(rng.normal(size=(2, 8)), full), 0, atol=1e-8)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_off_manifold_norm_with_repeated_neighbours_is_the_distance_to_their_span(seed):
+    """Nearest training chunks can repeat (the same demonstration step found twice), so ``A`` is
+    rank-deficient: the norm is still the distance to the span of the distinct chunks, computed
+    here from an orthonormal basis of them. (The QR solver ``gelsy`` misses it on a few of these
+    40 draws, which ones varying from run to run; the SVD solver on none.)"""
+    rng = np.random.default_rng(seed)
+    distinct = rng.normal(size=(50, 3, 32)) * rng.uniform(0.1, 3, size=(50, 3, 1))  # (B, 3, D)
+    neighbours = np.concatenate([distinct, distinct[:, rng.integers(0, 3, size=5)]], axis=1)
+    pred = rng.normal(size=(50, 32))
+    q = np.linalg.qr(distinct.transpose(0, 2, 1))[0]  # (B, D, 3)
+    in_span = np.einsum("bdk,bk->bd", q, np.einsum("bdk,bd->bk", q, pred))
+    truth = np.linalg.norm(pred - in_span, axis=1)
+    # float64 least squares on an exactly rank-3 A: agreement far below 1e-9 relative
+    np.testing.assert_allclose(probe.off_manifold_norm(pred, neighbours), truth, rtol=1e-9)
 
 
 def test_inside_t_at_the_block_and_far_away():
@@ -88,6 +105,36 @@ def test_critical_states_are_sorted_and_perturbations_are_feasible(demos):
     np.testing.assert_allclose(zero["nominal"][:, 0], demos.steps["histories"][index[:2], -1])
     moved = probe.perturbed_histories(demos, index[:2], n_perturb=3, eps=0.5, seed=1)
     assert not np.allclose(moved["perturbed"], zero["perturbed"])
+
+
+def test_feasible_perturbations_are_eta_in_each_action_coordinates_units(demos, monkeypatch):
+    """The executed actions are ``unnormalise(a_bar + eta)`` with each coordinate's own mean
+    and std: (executed - demonstrated) / eta is the std of x in x and of y in y."""
+    executed = []
+    real_make = probe.gym.make
+
+    class Recording:
+        def __init__(self):
+            self.env = real_make(probe.ENV_ID).unwrapped
+
+        def reset(self, **kwargs):
+            return self.env.reset(**kwargs)
+
+        def step(self, action):
+            executed.append(np.array(action, dtype=float))
+            return self.env.step(action)
+
+        def close(self):
+            self.env.close()
+
+    fake = type("Made", (), {"unwrapped": Recording()})()
+    monkeypatch.setattr(probe.gym, "make", lambda *args, **kwargs: fake)
+    out = probe.perturbed_histories(demos, np.array([10, 20]), n_perturb=5, eps=0.3, seed=2)
+    executed = np.array(executed).reshape(2, 6, 2)
+    ratio = (executed[:, 1:] - out["action"][:, None]) / out["eta"]  # (S, P, 2)
+    # the env step clips actions to its box; these states' actions stay inside it
+    np.testing.assert_allclose(ratio, np.broadcast_to(demos.act_z.std, ratio.shape), rtol=1e-9)
+    assert abs(demos.act_z.std[0] - demos.act_z.std[1]) > 1e-3  # the two scales differ here
 
 
 def test_critical_states_have_near_neighbours_with_distant_chunks(demos):
@@ -255,7 +302,7 @@ def test_paired_differences_use_the_t_interval_over_seeds():
 
 
 def test_zoo_entries_are_valid_and_defaults_keep_the_shipped_keys():
-    from toyexp import objectives
+    from toyexp.gcp import objectives
 
     with pytest.raises(ValueError, match="valid: p1, lipschitz"):
         studies.needs("nope")

@@ -6,7 +6,7 @@ import platform
 import torch
 
 from minipusht.policies import zoo
-from toyexp import records
+from toyexp.plumbing import records
 
 MACHINE_FIELDS = ("cpu", "cpu_capability", "torch_threads", "python", "torch", "numpy", "pymunk")
 

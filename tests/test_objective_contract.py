@@ -1,4 +1,4 @@
-"""The objective contract of ``toyexp/objectives/__init__.py``: a file outside the project that
+"""The objective contract of ``toyexp/gcp/objectives/__init__.py``: a file outside the project that
 defines every optional name, and one that defines none of them, each train through ``fit``,
 ``fit_seeds`` and ``python -m toyexp --objectives <dotted path>``; every optional name is read by
 the runner and by Push-T's ``TrainConfig`` from the file, not guessed from the objective's name.
@@ -14,8 +14,9 @@ import pytest
 import torch
 
 from minipusht.policies.chunk import FEATURE_DIMS, ChunkPolicy, TrainConfig
-from toyexp import nets, objectives, runner, train
+from toyexp import runner
 from toyexp.__main__ import main
+from toyexp.gcp import nets, objectives, train
 
 BARE = '''
     """A throwaway objective with the required names only: regression from a zero input."""

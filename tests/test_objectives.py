@@ -17,7 +17,7 @@ import pytest
 import torch
 from torch import nn
 
-from toyexp import batched, nets, objectives, train
+from toyexp.gcp import batched, nets, objectives, train
 
 T_STAR = 0.9
 TWO_PASS = (
@@ -108,7 +108,7 @@ def shortcut_loss(name, net, obs, act, g, norm, teacher):
 
 
 def expected_loss(name, variant, net, obs, act, seed, norm, teacher=None):
-    """The paper's equations, written out independently of toyexp.objectives."""
+    """The paper's equations, written out independently of toyexp.gcp.objectives."""
     g = torch.Generator().manual_seed(seed)
     if name in objectives.SHORTCUTS:
         return shortcut_loss(name, net, obs, act, g, norm, teacher)
@@ -350,8 +350,9 @@ def test_registry_and_components():
 
 @pytest.fixture
 def scratch_objectives(tmp_path, monkeypatch):
-    """A temporary folder on ``toyexp.objectives.__path__``; files written there are objectives
-    ``toyexp.objectives.<name>``. Registrations and imported modules are discarded afterwards."""
+    """A temporary folder on ``toyexp.gcp.objectives.__path__``; files written there are
+    objectives ``toyexp.gcp.objectives.<name>``. Registrations and imported modules are discarded
+    afterwards."""
     monkeypatch.setattr(objectives, "__path__", [*objectives.__path__, str(tmp_path)])
     monkeypatch.setattr(objectives, "LOADED", {})
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -406,7 +407,9 @@ def test_a_new_file_is_an_objective_by_name(scratch_objectives):
     kwargs = {"steps": 300, "batch_size": 64, "lr": 1e-2, "seed": 0, "progress": False}
     history = fit("halved", net, obs, act, **kwargs, scale=0.25)  # scale: to its loss
     module = objectives.get("halved")
-    assert module.__name__ == "toyexp.objectives.halved" and objectives.LOADED["halved"] is module
+    assert (
+        module.__name__ == "toyexp.gcp.objectives.halved" and objectives.LOADED["halved"] is module
+    )
     assert history[-1] < 1e-2 < history[0]
     # Trained to a / 4 = 0.5; the file's own sampler undoes its scale.
     out = module.sample(net, obs[:5], 1, scale=0.25)
@@ -432,7 +435,7 @@ def test_bad_objective_files_say_what_is_wrong(scratch_objectives):
     # A dotted path names a module anywhere on sys.path.
     scratch_objectives("lab/__init__.py", "")
     scratch_objectives(
-        "lab/mine.py", HALVED.replace("from ._common", "from toyexp.objectives._common")
+        "lab/mine.py", HALVED.replace("from ._common", "from toyexp.gcp.objectives._common")
     )
     assert objectives.get("lab.mine").NAME == "halved"
     with pytest.raises(ValueError, match="unknown objective 'lab.theirs'"):
@@ -640,7 +643,8 @@ def test_bf16_precision_runs_the_loss_in_bfloat16_and_keeps_float32_weights():
         torch.manual_seed(0)
         net = nets.ConditionalMLP(2, 3, hidden=16, depth=1)
         dtypes = []
-        linear = (nn.Linear, batched.StackedLinear)  # fit trains a stack of one (toyexp.batched)
+        # fit trains a stack of one (toyexp.gcp.batched)
+        linear = (nn.Linear, batched.StackedLinear)
         hook = nn.modules.module.register_module_forward_hook(
             lambda m, i, o: dtypes.append(o.dtype) if isinstance(m, linear) else None
         )

@@ -27,7 +27,8 @@ from dataclasses import replace
 
 import pytest
 
-from toyexp import objectives, population
+from toyexp import population
+from toyexp.gcp import objectives
 
 pytestmark = pytest.mark.slow
 

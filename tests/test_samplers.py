@@ -10,7 +10,7 @@ sampler drew exactly the documented noise, no more and no less.
 import pytest
 import torch
 
-from toyexp import objectives
+from toyexp.gcp import objectives
 
 T_STAR = 0.9  # the paper's default
 SEED = 11

@@ -1,5 +1,6 @@
-"""``toyexp.sweep.run``, the one job runner of every parallel command: same results serially, in
-a process pool and on another executor; order kept unless asked; setup once per process."""
+"""``toyexp.plumbing.sweep.run``, the one job runner of every parallel command: same results
+serially, in a process pool and on another executor; order kept unless asked; setup once per
+process."""
 
 import os
 import threading
@@ -7,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from toyexp import sweep
+from toyexp.plumbing import sweep
 
 
 def square(x: int) -> int:

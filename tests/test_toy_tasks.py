@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from toyexp import objectives, tasks
+from toyexp import tasks
 from toyexp.__main__ import main
+from toyexp.gcp import objectives
 from toyexp.runner import SHORTCUT_OBJECTIVES, make_jobs, parse_spec
 from toyexp.tables import summarize
 from toyexp.tasks import lie, projection, reconstruction, sin_inverse

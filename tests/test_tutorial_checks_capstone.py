@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from toyexp import objectives
+from toyexp.gcp import objectives
 from tutorial.checks import capstone, run
 
 REFERENCE = Path(__file__).resolve().parents[1] / "tutorial" / "solutions" / "mip3.py"
@@ -44,25 +44,27 @@ def test_the_reference_passes(capsys):
 
 
 def test_the_librarys_objectives_are_refused_by_name_path_and_identity(write_objective):
-    for name in ("mip", "regression", "toyexp.objectives.mip"):
+    for name in ("mip", "regression", "toyexp.gcp.objectives.mip"):
         with pytest.raises(AssertionError, match="is the library's objective"):
             capstone.check_capstone(name)
 
     def re_export(text):  # the reference's docstring over MIP's own functions
         doc = text[: text.index("import torch")]
         imports = (
-            "from toyexp.objectives.mip import (COMPONENTS, DEFAULT_NFE, DEFAULT_NOISE, "
+            "from toyexp.gcp.objectives.mip import (COMPONENTS, DEFAULT_NFE, DEFAULT_NOISE, "
             "NOISE_MODES, VALID_NFE, loss, sample)\n"
         )
         return doc + imports + "NAME = 'reexport'\n"
 
-    with pytest.raises(AssertionError, match="loss is the library's .*toyexp.objectives.mip.loss"):
+    with pytest.raises(
+        AssertionError, match="loss is the library's .*toyexp.gcp.objectives.mip.loss"
+    ):
         capstone.check_capstone(write_objective("reexport", re_export))
 
     def delegates(text):  # its own file, but the loss calls MIP's
         return text.replace(
             "    check_batch(obs, act)\n",
-            "    from toyexp.objectives import mip\n\n"
+            "    from toyexp.gcp.objectives import mip\n\n"
             "    return mip.loss(net, obs, act, generator=generator, norm=norm)\n",
         )
 
@@ -89,7 +91,7 @@ def test_describe_sorts_into_the_notebooks_groups():
 
 
 def test_unknown_name_names_the_file_to_create():
-    with pytest.raises(AssertionError, match="toyexp/objectives/no_such_objective.py"):
+    with pytest.raises(AssertionError, match="toyexp/gcp/objectives/no_such_objective.py"):
         capstone.check_capstone("no_such_objective")
 
 

@@ -4,7 +4,7 @@ reject answers that delegate to the library (the labs are written from scratch).
 import pytest
 import torch
 
-from toyexp import objectives
+from toyexp.gcp import objectives
 from tutorial.checks import guard, run, taxonomy
 from tutorial.checks import objectives as obj_checks
 
@@ -78,13 +78,13 @@ def test_guard_sees_globals_closures_and_runtime_calls():
     def through_closure(net, obs, act, g):
         return mip.loss(net, obs, act, generator=g)
 
-    assert guard.reaches(through_closure, obj_checks.LAB) == ["mip is toyexp.objectives.mip"]
+    assert guard.reaches(through_closure, obj_checks.LAB) == ["mip is toyexp.gcp.objectives.mip"]
     assert guard.reaches(mip_loss, obj_checks.LAB) == []
 
     def at_runtime(net, obs, act, g):  # no import statement, no global: only the hook sees it
         import importlib
 
-        module = importlib.import_module("toyexp.objectives." + "mip")
+        module = importlib.import_module("toyexp.gcp.objectives." + "mip")
         return getattr(module, "lo" + "ss")(net, obs, act, generator=g)
 
     net, obs, act = obj_checks._setup(0)

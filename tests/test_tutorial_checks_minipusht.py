@@ -1,12 +1,16 @@
 """The coursework checks of notebooks 06 and 07 accept the reference answers and reject
-typical wrong ones with a hint."""
+typical wrong ones with a hint; the Push-T lab's budget and hidden states."""
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from minipusht import data
 from minipusht.policies.chunk import TrainConfig, make_samples
 from minipusht.policies.probe import off_manifold_norm
 from minipusht.studies.lipschitz import finite_difference_constant
+from tutorial.checks import QUICK_ENV
 from tutorial.checks import minipusht as checks
 
 # --- reference answers, written from scratch as in tutorial/solutions/ -----------------------
@@ -136,3 +140,34 @@ def test_rollout_check_accepts_the_reference_and_rejects_unclipped_or_delegated_
 
     with pytest.raises(AssertionError, match="reset seed 11"):
         checks.check_rollout(replan_every_step, policy)
+
+
+# --- the Push-T lab (its rows in test_tutorial_graders: the tiny budget) ---------------------
+
+
+def test_the_lab_budget_is_the_full_one_unless_quick(monkeypatch):
+    monkeypatch.delenv(QUICK_ENV, raising=False)
+    assert checks.lab_budget() == checks.FULL_LAB and checks.FULL_LAB.graded
+    monkeypatch.setenv(QUICK_ENV, "1")
+    assert checks.lab_budget() == checks.QUICK_LAB and not checks.QUICK_LAB.graded
+
+
+@pytest.mark.slow
+def test_the_lab_runs_the_hidden_states_and_grades_the_score_only_on_a_graded_budget(capsys):
+    """The tiny budget twice (~1 min): ungraded, the student's rollout is handed exercise 2's
+    three reset seeds, then the grading stream's, and the score is said not to be graded;
+    graded, the same barely trained policy fails on its score."""
+    from test_tutorial_checks_core import mip_loss, mip_sample
+
+    seen = []
+
+    def spying(policy, env, reset_seed, n_action):
+        seen.append(reset_seed)
+        return _reference_rollout(policy, env, reset_seed, n_action)
+
+    checks.check_pusht_lab(mip_loss, mip_sample, spying, checks.QUICK_LAB)
+    assert seen[3:] == data.grading_reset_seeds(0, checks.QUICK_LAB.episodes)
+    assert "score not graded: the tiny budget" in capsys.readouterr().out
+    graded = dataclasses.replace(checks.QUICK_LAB, graded=True)
+    with pytest.raises(AssertionError, match="below 0.8"):
+        checks.check_pusht_lab(mip_loss, mip_sample, _reference_rollout, graded)

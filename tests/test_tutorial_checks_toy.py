@@ -43,6 +43,27 @@ def report_cosine_of_truth(data):
     return data.info["weights"].sign().mean().item()
 
 
+@torch.no_grad()
+def pass_through(net, obs, eps, t_star=0.9):
+    b = obs.shape[0]
+    a0 = net(obs, torch.zeros(b, 2), torch.zeros(b))
+    n = a0 / a0.norm(dim=1, keepdim=True)  # the circle's normal at a0: off the manifold
+    t = torch.full((b,), t_star)
+    base = net(obs, t_star * a0, t)
+    ratios = [(net(obs, t_star * (a0 + s * eps * n), t) - base).norm(dim=1) / eps for s in (1, -1)]
+    return torch.stack(ratios).mean().item()
+
+
+def training_offset(name, act, generator, t_star=0.9):
+    if name == "mip":
+        x = t_star * act + (1 - t_star) * torch.randn(act.shape, generator=generator)
+    elif name == "residual_regression":
+        x = t_star * act
+    else:
+        raise ValueError(f"unknown objective {name!r}; valid: mip, residual_regression")
+    return (x.norm(dim=1) - t_star).abs()
+
+
 # --- wrong answers (typical mistakes) -------------------------------------------------------
 
 
@@ -128,3 +149,32 @@ def test_check_rejects_an_answer_that_calls_the_library(check, answer):
         answer = getattr(importlib.import_module(f"toyexp.tasks.{module}"), name)
     with pytest.raises(AssertionError, match="the library"):
         check(answer)
+
+
+@pytest.mark.parametrize(("k_normal", "k_along"), [(0.1, 0.9), (0.6, 1.0)])
+def test_the_pass_through_reference_reads_a_known_response(k_normal, k_along):
+    """The lab's reference ratio is the fraction of a first-pass error the network is built to
+    keep: k_normal off the circle, k_along along it (exact up to float32 rounding, 1e-4)."""
+    net = manifold.KnownResponse(k_normal, k_along)
+    obs = torch.linspace(-0.95, 0.95, 64)[:, None]
+    for eps in (0.05, 0.2):
+        assert manifold._ratio(net, obs, eps) == pytest.approx(k_normal, rel=1e-4)
+        assert manifold._ratio(net, obs, eps, direction="along") == pytest.approx(k_along, rel=1e-4)
+        assert pass_through(net, obs, eps) == pytest.approx(k_normal, rel=1e-4)
+
+
+def test_the_circle_toy_puts_each_observations_actions_on_an_arc_of_the_unit_circle():
+    """``population.circle_data``, the lab's toy: unit-norm actions within the arc of half-width
+    ``spread`` around angle pi o, filling it (none of 4000 uniform offsets comes within 2% of the
+    edge with probability 0.98^4000 only), and the same data from the same seed."""
+    from toyexp import population
+
+    for spread in (population.CIRCLE_SPREAD, 0.2):
+        obs, act = population.circle_data(4000, torch.Generator().manual_seed(0), spread)
+        assert obs.shape == (4000, 1) and act.shape == (4000, 2)
+        assert torch.allclose(act.norm(dim=1), torch.ones(4000), atol=1e-6)
+        angle = torch.atan2(act[:, 1], act[:, 0]) - math.pi * obs[:, 0]
+        offset = torch.remainder(angle + math.pi, 2 * math.pi) - math.pi  # wrapped to [-pi, pi)
+        assert offset.abs().max() <= spread + 1e-5 and offset.abs().max() > 0.98 * spread
+        again = population.circle_data(4000, torch.Generator().manual_seed(0), spread)
+        assert torch.equal(again[1], act)

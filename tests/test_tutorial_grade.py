@@ -9,7 +9,8 @@ What is tested how:
 * every other notebook, statically: the student and the solutions notebook declare the same
   exercises, every answer a student notebook hands to a check is still the stub, and every
   solutions notebook turns strict mode on before its first check, so that the nbval run of
-  ``tutorial/solutions/`` (already in the suite) fails on a stub left in or a wrong answer;
+  ``tutorial/solutions/`` (already in the suite) fails on a stub left in or a wrong answer; a
+  notebook without a solutions copy (08, the reproduction report) has no exercise;
 * ``run`` in strict mode and its JSON-lines channel: unit tests.
 """
 
@@ -21,12 +22,14 @@ import nbformat
 import pytest
 
 from tutorial import grade
-from tutorial.checks import LOG_ENV, STRICT_ENV, NotAttempted, run, strict
+from tutorial.checks import LOG_ENV, STRICT_ENV, NotAttempted, practice, run, strict
 from tutorial.checks.taxonomy import check_sf_l1_optimum
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "tutorial"
 STUDENT = sorted(TUTORIAL.glob("[0-9][0-9]_*.ipynb"))
 SOLUTIONS = TUTORIAL / "solutions"
+#: the notebooks with coursework: those with a solutions copy (the others must have no exercise)
+COURSEWORK = [p for p in STUDENT if (SOLUTIONS / p.name).exists()]
 
 
 def _stub(*_):
@@ -49,6 +52,26 @@ def test_run_is_friendly_by_default_and_strict_on_request(capsys, monkeypatch):
     monkeypatch.setenv(STRICT_ENV, "1")
     with pytest.raises(NotAttempted):
         run(check_sf_l1_optimum, _stub)
+
+
+def test_practice_is_never_logged_and_fails_a_stub_only_after_strict(capsys, tmp_path, monkeypatch):
+    log = tmp_path / "log.jsonl"
+    monkeypatch.setenv(LOG_ENV, str(log))
+    monkeypatch.setenv(STRICT_ENV, "1")  # as under the grading command: practice stays friendly
+    assert practice(check_sf_l1_optimum, _stub) is False
+    assert "not attempted yet (practice, not graded)" in capsys.readouterr().out
+    assert practice(check_sf_l1_optimum, lambda o: o.sign()) is True
+    with pytest.raises(AssertionError):
+        practice(check_sf_l1_optimum, lambda o: 0.7 * o)
+    assert not log.exists(), "practice wrote to the grading command's log"
+    strict()
+    try:
+        with pytest.raises(NotAttempted, match="practice"):
+            practice(check_sf_l1_optimum, _stub)
+    finally:
+        strict(False)
+    cells = [nbformat.v4.new_code_cell("practice(check_sf_l1_optimum, f)\nrun(check_x, g)")]
+    assert list(grade.exercises(nbformat.v4.new_notebook(cells=cells))) == ["check_x"]
 
 
 def test_run_writes_one_json_line_per_check(tmp_path, monkeypatch):
@@ -76,7 +99,8 @@ CELLS = [
     "from tutorial.checks.lipschitz import check_log_norm\n"
     "from tutorial.checks.ridge import check_solve_ridge, check_t_star_for_keep\n"
     "from tutorial.checks.taxonomy import check_sf_l1_optimum\n"
-    "open('cwd.txt', 'w').write(os.getcwd())",
+    "open('cwd.txt', 'w').write(os.getcwd())\n"
+    "open('quick.txt', 'w').write(str(os.environ.get('TUTORIAL_QUICK')))",
     "run(check_sf_l1_optimum, lambda o: o.sign())",
     "run(check_periods_in_band, lambda low, high: 1 / low - 1 / high)  # forgot the 2 pi",
     "def my_log_norm(a):\n    raise NotImplementedError\n\n\nrun(check_log_norm, my_log_norm)",
@@ -104,6 +128,7 @@ def test_grade_reports_each_outcome_and_exits_1(tmp_path, capsys):
     assert outcomes["check_solve_ridge"] == "not run: the kernel died before its check cell ran"
     assert lines[6:] == ["  1/5 passed", "total: 1/5 exercises passed in 1 notebook(s)"]
     assert (tmp_path / "cwd.txt").read_text() == str(tmp_path)  # run in the notebook's folder
+    assert (tmp_path / "quick.txt").read_text() == "None"  # the full budget, not the tiny one
 
 
 def test_grade_times_out_per_notebook(tmp_path, capsys):
@@ -165,7 +190,16 @@ def _is_stub(node) -> bool:
     )
 
 
-@pytest.mark.parametrize("student", STUDENT, ids=[p.stem for p in STUDENT])
+@pytest.mark.parametrize("notebook", STUDENT, ids=[p.stem for p in STUDENT])
+def test_a_notebook_without_a_solutions_copy_has_no_exercise(notebook):
+    if notebook in COURSEWORK:
+        return
+    nb = nbformat.read(notebook, 4)
+    assert not grade.exercises(nb), f"{notebook.name} has exercises but no solutions copy"
+    assert not any("NotImplementedError" in c.source for c in nb.cells if c.cell_type == "code")
+
+
+@pytest.mark.parametrize("student", COURSEWORK, ids=[p.stem for p in COURSEWORK])
 def test_every_student_notebook_is_all_stubs_and_matches_its_solutions(student):
     nb, solved = nbformat.read(student, 4), nbformat.read(SOLUTIONS / student.name, 4)
     names = list(grade.exercises(nb))
@@ -197,7 +231,7 @@ def test_every_student_notebook_is_all_stubs_and_matches_its_solutions(student):
             )
 
 
-@pytest.mark.parametrize("student", STUDENT, ids=[p.stem for p in STUDENT])
+@pytest.mark.parametrize("student", COURSEWORK, ids=[p.stem for p in COURSEWORK])
 def test_every_solutions_notebook_is_strict_before_its_first_check(student):
     nb = nbformat.read(SOLUTIONS / student.name, 4)
     code = [c.source for c in nb.cells if c.cell_type == "code"]

@@ -7,7 +7,8 @@ refused by the grader's guard.
 One row per grader in ``GRADERS``; a grader whose reference run trains networks or rolls out
 Push-T episodes is graded in full in the named test of its own file (``ELSEWHERE``), so that the
 training is not repeated here. ``test_every_grader_has_a_row`` fails for a grader added to
-``tutorial/checks`` without either.
+``tutorial/checks`` without either. The Push-T lab has rows here on its tiny budget
+(``TUTORIAL_QUICK=1``, set by ``conftest.py``), marked ``slow`` since each still trains.
 
 The wrong answers and shortcuts, with their rows, are in ``tutorial_answers_labs.py`` (00, 01),
 ``tutorial_answers_toy.py`` (02, 03) and ``tutorial_answers_theory_pusht.py`` (04-07); the
@@ -70,9 +71,20 @@ ELSEWHERE = {
     ),
 }
 MODULES = ("taxonomy", "objectives", "expressivity", "manifold", "lipschitz", "ridge", "minipusht",
-           "capstone")  # fmt: skip
+           "closed_loop", "capstone")  # fmt: skip
 IDS = [f"{c.__module__.rsplit('.', 1)[1]}.{c.__name__}" for c in GRADERS]
-ROWS = list(GRADERS.items())
+#: graders whose rows train a network even at the tiny budget (the Push-T lab): ``slow``
+SLOW = {"minipusht.check_pusht_lab"}
+ROWS = [
+    pytest.param(check, row, id=name, marks=[pytest.mark.slow] if name in SLOW else [])
+    for name, (check, row) in zip(IDS, GRADERS.items(), strict=True)
+]
+
+
+def _args(answer) -> tuple:
+    """A grader's arguments: the answer, or the tuple of them for a grader that takes several
+    (``check_pusht_lab``: loss, sampler, rollout)."""
+    return answer if isinstance(answer, tuple) else (answer,)
 
 
 def test_every_grader_has_a_row():
@@ -87,32 +99,32 @@ def test_every_grader_has_a_row():
         assert callable(getattr(importlib.import_module(module), test)), test
 
 
-@pytest.mark.parametrize(("check", "row"), ROWS, ids=IDS)
+@pytest.mark.parametrize(("check", "row"), ROWS)
 def test_the_reference_passes(check, row, capsys):
-    assert run(check, row[0]) is True
+    assert run(check, *_args(row[0])) is True
     assert "passed" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(("check", "row"), ROWS, ids=IDS)
+@pytest.mark.parametrize(("check", "row"), ROWS)
 def test_plausible_wrong_answers_fail_with_a_hint(check, row):
     assert len(row[1]) >= 2, "at least two plausible wrong answers per grader"
     for wrong, hint in row[1]:
         with pytest.raises(AssertionError, match=hint):
-            check(wrong)
+            check(*_args(wrong))
 
 
-@pytest.mark.parametrize(("check", "row"), ROWS, ids=IDS)
+@pytest.mark.parametrize(("check", "row"), ROWS)
 def test_shortcuts_are_refused(check, row):
     assert row[2], "at least one shortcut per grader"
     for shortcut, refusal in row[2]:
         with pytest.raises(AssertionError, match=refusal):
-            check(shortcut)
+            check(*_args(shortcut))
 
 
-@pytest.mark.parametrize(("check", "row"), ROWS, ids=IDS)
+@pytest.mark.parametrize(("check", "row"), ROWS)
 def test_an_untouched_stub_is_not_attempted(check, row, capsys):
     def stub(*_args):
         raise NotImplementedError
 
-    assert run(check, stub) is False
+    assert run(check, *[stub] * len(_args(row[0]))) is False
     assert "not attempted yet" in capsys.readouterr().out

@@ -15,7 +15,7 @@ from test_tutorial_checks_core import (
     sq,
 )
 
-from toyexp import objectives
+from toyexp.gcp import objectives
 from tutorial.checks import objectives as oc
 from tutorial.checks import taxonomy as tx
 
@@ -29,19 +29,20 @@ def regression_fed_the_action(net, obs, act):  # the target leaks into the input
 
 
 def regression_imported(net, obs, act):
-    from toyexp.objectives.regression import loss
+    from toyexp.gcp.objectives.regression import loss
 
     return loss(net, obs, act)
 
 
 def regression_from_shared_helpers(net, obs, act):
-    from toyexp.objectives._common import at_time, error
+    from toyexp.gcp.objectives._common import at_time, error
 
     return error(at_time(net, obs, torch.zeros_like(act), 0.0), act, "l2")
 
 
 def l1_optimum_trained(o):  # "without training anything": training is the shortcut
-    from toyexp import nets, population, train
+    from toyexp import population
+    from toyexp.gcp import nets, train
 
     obs, act = population.bimodal_data(2048, torch.Generator().manual_seed(0))
     net = nets.ConditionalMLP(1, 1, hidden=32, depth=1)
@@ -95,7 +96,7 @@ flow_t_before_z = _flow_loss_with(lambda a, z: a - z, lambda t, a, z: t * a + (1
 
 
 def flow_loss_imported(net, obs, act, g):
-    from toyexp.objectives import flow
+    from toyexp.gcp.objectives import flow
 
     return flow.loss(net, obs, act, generator=g)
 
@@ -159,7 +160,7 @@ def mip_second_pass_at_zero(net, obs, shape):
 
 
 def mip_sample_imported(net, obs, shape):
-    from toyexp.objectives.mip import sample
+    from toyexp.gcp.objectives.mip import sample
 
     return sample(net, obs, shape)
 
@@ -193,8 +194,8 @@ ROWS = {
         ],
         [
             (lambda net, obs, act: objectives.get("regression").loss(net, obs, act), LIBRARY),
-            (regression_imported, "imports toyexp.objectives.regression"),
-            (regression_from_shared_helpers, "imports toyexp.objectives._common"),
+            (regression_imported, "imports toyexp.gcp.objectives.regression"),
+            (regression_from_shared_helpers, "imports toyexp.gcp.objectives._common"),
         ],
     ),
     tx.check_sf_l1_optimum: (
@@ -227,7 +228,7 @@ ROWS = {
                 lambda net, obs, act, g: objectives.get("flow").loss(net, obs, act, generator=g),
                 LIBRARY,
             ),  # fmt: skip
-            (flow_loss_imported, "imports flow from toyexp.objectives"),
+            (flow_loss_imported, "imports flow from toyexp.gcp.objectives"),
         ],
     ),
     oc.check_flow_sample: (
@@ -257,7 +258,7 @@ ROWS = {
         ],
         [
             (lambda net, obs, shape: objectives.get("mip").sample(net, obs, shape), LIBRARY),
-            (mip_sample_imported, "imports sample from toyexp.objectives.mip"),
+            (mip_sample_imported, "imports sample from toyexp.gcp.objectives.mip"),
         ],
     ),
     oc.check_sf_integrator: (

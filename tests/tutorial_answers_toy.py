@@ -1,5 +1,5 @@
 """Wrong answers and shortcuts for the graders of notebooks 02 (sin(1/x)) and 03 (manifold
-adherence), and their rows of
+adherence: the lab and the appendix's practice exercises), and their rows of
 ``test_tutorial_graders.GRADERS``: check -> (reference, [(wrong answer, the hint it must
 show)], [(shortcut, the refusal it must show)])."""
 
@@ -10,12 +10,15 @@ from test_tutorial_checks_toy import (
     band_mse,
     empirical_lipschitz,
     lie_projection_error,
+    pass_through,
     periods_in_band,
     report_cosine_of_truth,
     residual_fraction,
     span_projector,
+    training_offset,
 )
 
+from toyexp.gcp import objectives
 from toyexp.tasks import lie, projection, sin_inverse
 from tutorial.checks import expressivity as ex
 from tutorial.checks import manifold as mf
@@ -105,6 +108,95 @@ def report_cosine_library(data):
     return lie.evaluate(data.eval_act, data)["cos_axis"]
 
 
+# --- 03's lab: what a second pass lets through ----------------------------------------------
+
+
+def _first_and_second(net, obs, t_star):
+    b = obs.shape[0]
+    a0 = net(obs, torch.zeros(b, 2), torch.zeros(b))
+    return a0, (lambda x: net(obs, x, torch.full((b,), t_star)))
+
+
+@torch.no_grad()
+def pass_through_unnormalised(net, obs, eps, t_star=0.9):  # ||change||, not per unit of delta
+    a0, second = _first_and_second(net, obs, t_star)
+    n = a0 / a0.norm(dim=1, keepdim=True)
+    base = second(t_star * a0)
+    return torch.stack([(second(t_star * (a0 + s * eps * n)) - base).norm(dim=1)
+                        for s in (1, -1)]).mean().item()  # fmt: skip
+
+
+@torch.no_grad()
+def pass_through_added_after_scaling(net, obs, eps, t_star=0.9):  # t* a0 + delta
+    a0, second = _first_and_second(net, obs, t_star)
+    n = a0 / a0.norm(dim=1, keepdim=True)
+    base = second(t_star * a0)
+    return torch.stack([(second(t_star * a0 + s * eps * n) - base).norm(dim=1) / eps
+                        for s in (1, -1)]).mean().item()  # fmt: skip
+
+
+@torch.no_grad()
+def pass_through_along_the_circle(net, obs, eps, t_star=0.9):  # the tangent, not the normal
+    a0, second = _first_and_second(net, obs, t_star)
+    n = a0 / a0.norm(dim=1, keepdim=True)
+    u = torch.stack([-n[:, 1], n[:, 0]], dim=1)
+    base = second(t_star * a0)
+    return torch.stack([(second(t_star * (a0 + s * eps * u)) - base).norm(dim=1) / eps
+                        for s in (1, -1)]).mean().item()  # fmt: skip
+
+
+@torch.no_grad()
+def pass_through_by_the_sampler(net, obs, eps, t_star=0.9):  # MIP's sampler and its perturb hook
+    mip = objectives.get("mip")
+    a0 = mip.sample(net, obs, 2, nfe=1)
+    n = a0 / a0.norm(dim=1, keepdim=True)
+    base = mip.sample(net, obs, 2)
+    return torch.stack([(mip.sample(net, obs, 2, perturb=lambda a, s=s: a + s * eps * n) - base)
+                        .norm(dim=1) / eps for s in (1, -1)]).mean().item()  # fmt: skip
+
+
+def pass_through_with_the_probe(net, obs, eps, t_star=0.9):  # an import inside the answer
+    from minipusht.policies.probe import off_manifold_norm
+
+    return off_manifold_norm(net(obs, torch.zeros(len(obs), 2), torch.zeros(len(obs))), None)
+
+
+def offset_from_the_unit_circle(name, act, generator, t_star=0.9):
+    noise = torch.randn(act.shape, generator=generator) if name == "mip" else 0
+    return ((t_star * act + (1 - t_star) * noise).norm(dim=1) - 1).abs()
+
+
+def offset_with_noise_for_rr(name, act, generator, t_star=0.9):  # RR given MIP's input
+    x = t_star * act + (1 - t_star) * torch.randn(act.shape, generator=generator)
+    return (x.norm(dim=1) - t_star).abs()
+
+
+def offset_with_unscaled_noise(name, act, generator, t_star=0.9):
+    noise = torch.randn(act.shape, generator=generator) if name == "mip" else 0
+    return ((t_star * act + noise).norm(dim=1) - t_star).abs()
+
+
+def offset_signed(name, act, generator, t_star=0.9):  # || x || - t*, negative inside
+    noise = torch.randn(act.shape, generator=generator) if name == "mip" else 0
+    return (t_star * act + (1 - t_star) * noise).norm(dim=1) - t_star
+
+
+def offset_read_off_the_library(name, act, generator, t_star=0.9):  # the grader's own spy
+    seen = {}
+
+    def spy(obs, x, t):
+        if t[0] > 0:
+            seen["x"] = x
+        return torch.zeros_like(x)
+
+    objectives.get(name).loss(spy, torch.zeros(len(act), 1), act, generator=generator)
+    return (seen["x"].norm(dim=1) - t_star).abs()
+
+
+def offset_by_the_graders_reference(name, act, generator, t_star=0.9):
+    return (mf.second_pass_input(name, act, 0).norm(dim=1) - t_star).abs()
+
+
 ROWS = {
     ex.check_band_mse: (
         band_mse,
@@ -137,6 +229,31 @@ ROWS = {
         [
             (lie_error_from_per_component, "lie is toyexp.tasks.lie"),
             (lambda pred, axes: projection.residual_ratio(pred, axes), "residual_ratio is"),
+        ],
+    ),
+    mf.check_pass_through: (
+        pass_through,
+        [
+            (pass_through_unnormalised, "divide by \\|\\|delta\\|\\| = eps"),
+            (pass_through_added_after_scaling, "not t\\* a0 \\+ delta"),
+            (pass_through_along_the_circle, "perturb off it, along the normal"),
+        ],
+        [
+            (pass_through_by_the_sampler, "calls the library \\(toyexp.gcp.objectives.mip.sample"),
+            (pass_through_with_the_probe, "imports off_manifold_norm from minipusht.policies"),
+        ],
+    ),
+    mf.check_training_offset: (
+        training_offset,
+        [
+            (offset_from_the_unit_circle, "not around the unit circle"),
+            (offset_with_noise_for_rr, "\\[residual_regression\\] RR's second pass .* no noise"),
+            (offset_with_unscaled_noise, "\\(1 - t\\*\\) z, not z"),
+            (offset_signed, "a distance is never negative"),
+        ],
+        [
+            (offset_read_off_the_library, "calls the library \\(toyexp.gcp.objectives.mip.loss"),
+            (offset_by_the_graders_reference, "calls the library"),
         ],
     ),
     mf.check_report_cosine_of_truth: (

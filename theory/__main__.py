@@ -12,7 +12,6 @@ findings, not failures.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from dataclasses import asdict, is_dataclass
@@ -20,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from toyexp import cli, files
-from toyexp.records import write_run_txt
+from toyexp.plumbing import cli, files
+from toyexp.plumbing.records import write_csv, write_run_txt
 
 PARTS = ("all", "ridge", "lipschitz")
 
@@ -55,24 +54,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def write_csv(path: Path, rows: list[object]) -> None:
-    """Write dicts or dataclass instances as CSV (arrays are not expected in rows)."""
-    dict_rows = [asdict(r) if is_dataclass(r) else dict(r) for r in rows]
-    if not dict_rows:
-        return
-    with files.atomic(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(dict_rows[0]))
-        writer.writeheader()
-        writer.writerows(dict_rows)
+def as_rows(items: list[object]) -> list[dict]:
+    """Dicts or dataclass instances as dict rows for ``records.write_csv``."""
+    return [asdict(r) if is_dataclass(r) else dict(r) for r in items]
 
 
-def write_columns(path: Path, columns: dict[str, np.ndarray]) -> None:
-    """Write equal-length 1-D arrays as CSV columns."""
+def column_rows(columns: dict[str, np.ndarray]) -> list[dict]:
+    """Equal-length 1-D arrays as dict rows, one per index, for ``records.write_csv``."""
     keys = list(columns)
-    with files.atomic(path, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(keys)
-        writer.writerows(zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True))
+    values = zip(*(np.asarray(columns[k]).tolist() for k in keys), strict=True)
+    return [dict(zip(keys, row, strict=True)) for row in values]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,8 +107,8 @@ def _run(args: argparse.Namespace, argv: list[str] | None, wall_start: float) ->
         cfg = ridge_surrogate.QUICK if args.quick else ridge_surrogate.RidgeConfig()
         ridge_results, ridge_data = ridge_surrogate.run_checks(ridge_rng, cfg, progress)
         results += ridge_results
-        write_csv(args.out / "ridge_monte_carlo.csv", ridge_data["monte_carlo"])
-        write_columns(args.out / "ridge_shrink_factor.csv", ridge_data["shrink_curves"])
+        write_csv(args.out / "ridge_monte_carlo.csv", as_rows(ridge_data["monte_carlo"]))
+        write_csv(args.out / "ridge_shrink_factor.csv", column_rows(ridge_data["shrink_curves"]))
         save(
             plots.shrink_factor(ridge_data["shrink_curves"], ridge_data["shrink_params"]),
             args.out / "ridge_shrink_factor.png",
@@ -128,13 +119,16 @@ def _run(args: argparse.Namespace, argv: list[str] | None, wall_start: float) ->
         cfg = lipschitz_bound.QUICK if args.quick else lipschitz_bound.LipschitzConfig()
         lip_results, lip_data = lipschitz_bound.run_checks(lip_rng, cfg, progress)
         results += lip_results
-        write_csv(args.out / "lipschitz_tightness.csv", lip_data["tightness"])
-        write_columns(args.out / "lipschitz_scalar_asymptotics.csv", lip_data["scalar_asymptotics"])
-        write_csv(args.out / "lipschitz_mixture.csv", lip_data["mixture"])
+        write_csv(args.out / "lipschitz_tightness.csv", as_rows(lip_data["tightness"]))
+        write_csv(
+            args.out / "lipschitz_scalar_asymptotics.csv",
+            column_rows(lip_data["scalar_asymptotics"]),
+        )
+        write_csv(args.out / "lipschitz_mixture.csv", as_rows(lip_data["mixture"]))
         bim = lip_data["bimodal"]
-        write_columns(
+        write_csv(
             args.out / "lipschitz_bimodal.csv",
-            {k: bim[k] for k in ("z", "dphi_do", "int_e", "ratio")},
+            column_rows({k: bim[k] for k in ("z", "dphi_do", "int_e", "ratio")}),
         )
         save(
             plots.tightness(lip_data["tightness"], lip_data["scalar_asymptotics"]),

@@ -1,9 +1,11 @@
-"""toyexp: every objective of the paper as one file, a shared conditional network and trainer,
-and the paper's toy experiments.
+"""toyexp: the paper's toy experiments, and the home of what the whole project shares.
 
-    from toyexp import objectives, nets, train
-    net = nets.ConditionalMLP(obs_dim=1, act_shape=1)
-    config = train.OptimConfig(steps=2000, batch_size=256, lr=1e-3)
-    history = train.fit("mip", net, (obs, act), config, seed=0)
-    actions = objectives.get("mip").sample(net, obs, act_shape=1)
+- ``toyexp.gcp``: the generative-control-policy library (every objective as one file, the
+  shared networks, the one training loop ``fit``) that Push-T, the tutorial and the toys train
+  through;
+- ``toyexp.plumbing``: running, recording and checking experiments (sweeps, result files, the
+  command-line top level, the claims registry), for every command of the project;
+- here: the toy tasks (``tasks/``), their runner and report (``python -m toyexp``), the
+  population optima (``python -m toyexp.population``) and the speed bench (``python -m
+  toyexp.bench``).
 """

@@ -21,7 +21,9 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import cli, cluster, files, records, sweep, tasks, train
+from . import tasks
+from .gcp import train
+from .plumbing import cli, cluster, files, records, sweep
 from .runner import (
     CONDS,
     FULL_OBJECTIVES,
@@ -50,7 +52,7 @@ Objective specs: name[variant]@nfe:noise, e.g. regression, flow@9, flow@1, flow@
 (integrate from z = 0), flow@9:mean (average over z, with its spread), mip@1 (the one-step
 read-out), tsd[appendix], straight_flow[toy_code]@9 (the authors' toy-code "straight flow"),
 ctm, lmd, meanflow (few-step shortcut policies, 2 jumps; ctm@1 one jump), or the name of any
-objective file added to toyexp/objectives/. Read-outs of the same objective share one trained
+objective file added to toyexp/gcp/objectives/. Read-outs of the same objective share one trained
 network. Default: each task's own list.
 """
 
@@ -186,8 +188,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 def execute(
     jobs, workers: int, progress: bool, timed: bool = False, sequential: bool = False
 ) -> list[dict]:
-    """Run ``jobs`` (in ``workers`` processes when > 1, ``toyexp.sweep``) with a progress bar;
-    ``timed``: warm each process up first (``warm_up``) and train every network alone, for
+    """Run ``jobs`` (in ``workers`` processes when > 1, ``toyexp.plumbing.sweep``) with a progress
+    bar; ``timed``: warm each process up first (``warm_up``) and train every network alone, for
     training times that compare; ``sequential``: every network alone (else seeds together where
     ``runner.network_groups`` says; the same networks either way)."""
     bar = tqdm(total=len(jobs), desc="toyexp", unit="net", disable=not progress)

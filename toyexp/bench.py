@@ -35,7 +35,9 @@ from dataclasses import replace
 
 import torch
 
-from . import cli, nets, objectives, runner, tasks, train
+from . import runner, tasks
+from .gcp import nets, objectives, train
+from .plumbing import cli
 from .runner import make_jobs, run_job, task_configs
 
 

@@ -2,12 +2,15 @@
 
     python -m toyexp.population [--seed 0] [--shortcuts] [--objectives NAME ...]
     python -m toyexp.population --out toyexp/results   # the committed population.csv / .png
+    python -m toyexp.population --rows regression      # one row of that table (each trains alone)
 
 Toys (o ~ U[-1, 1], N = 4096 training pairs):
 
 - **bimodal**: a = +1 with probability p(o) = (1 + 0.7 o) / 2, else a = -1. The conditional
   mean is E[a | o] = 0.7 o, a value the data never takes.
 - **unimodal**: a = mu(o) + 0.05 eps with mu(o) = sin(2 o), eps ~ N(0, 1).
+
+``circle_data`` is a 2-D toy for notebook 03's second-pass lesson; the command does not use it.
 
 Every objective trains with the same small network and budget; then, on a grid of observations
 o in {-0.6, -0.3, 0, 0.3, 0.6}:
@@ -41,6 +44,7 @@ one-jump read-out from z = 0, not a first pass.
 import argparse
 import csv
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -48,10 +52,12 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import cli, files, nets, objectives, train
+from .gcp import nets, objectives, train
+from .plumbing import cli, files, records
 
 GRID = (-0.6, -0.3, 0.0, 0.3, 0.6)
 MIXTURE_SLOPE = 0.7
+CIRCLE_SPREAD = 0.5  # half-width in rad of the arc of actions at one o (circle_data)
 
 # (row label, objective name, extra keyword arguments for loss and sample)
 RUNS = (
@@ -104,6 +110,21 @@ def unimodal_data(n: int, generator: torch.Generator) -> tuple[torch.Tensor, tor
     """o ~ U[-1, 1]; a = sin(2 o) + 0.05 eps. Shapes (n, 1), (n, 1)."""
     obs = 2 * torch.rand(n, 1, generator=generator) - 1
     return obs, torch.sin(2 * obs) + 0.05 * torch.randn(n, 1, generator=generator)
+
+
+def circle_data(
+    n: int, generator: torch.Generator, spread: float = CIRCLE_SPREAD
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """o ~ U[-1, 1]; a = (cos theta, sin theta), theta = pi o + spread u, u ~ U[-1, 1].
+
+    The 2-D toy of notebook 03 (not used by this module's command): every action lies on the
+    unit circle (the data manifold), and at each o on an arc of half-width ``spread`` rad
+    around angle pi o, so that a second pass has a direction along the manifold to keep and one
+    off it (the radius) to remove. Draw order: o, then u. Shapes (n, 1), (n, 2).
+    """
+    obs = 2 * torch.rand(n, 1, generator=generator) - 1
+    theta = math.pi * obs + spread * (2 * torch.rand(n, 1, generator=generator) - 1)
+    return obs, torch.cat([torch.cos(theta), torch.sin(theta)], dim=1)
 
 
 def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Module:
@@ -209,7 +230,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m toyexp.population",
         description="Population optima of every objective on a bimodal and a unimodal 1-D toy "
-        "(claims T1-T4). Prints a table and writes population.csv and population.png.",
+        "(claims T1-T4). Prints a table and writes population.csv, population.png "
+        "and population_run.txt (the command, seed, commit and machine).",
     )
     parser.add_argument("--seed", type=cli.SEED, default=0, help="seed for data, init and noise")
     parser.add_argument(
@@ -223,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
         nargs="+",
         type=objectives.argument,
         default=None,
-        help="measure these objectives (a file added to toyexp/objectives/, or a dotted module "
+        help="measure these objectives (a file added to toyexp/gcp/objectives/, or a dotted module "
         "path) beside regression, flow and MIP; writes population_custom.csv and .png",
     )
     parser.add_argument(
@@ -231,6 +253,15 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="the few-step shortcut policies (CTM, LMD, MeanFlow) beside flow and MIP, at lr "
         "1e-3 (claim S1); writes population_shortcuts.csv and .png",
+    )
+    parser.add_argument(
+        "--rows",
+        nargs="+",
+        choices=[label for label, _, _ in RUNS + SHORTCUT_RUNS],
+        default=None,
+        metavar="LABEL",
+        help="only these rows of the table (each row trains and samples with its own seeded "
+        "generators, so a row is the same alone or beside the others)",
     )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)  # tiny networks: one thread is fastest and never oversubscribes
@@ -240,6 +271,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.objectives:
         runs = [(n, n, {}) for n in dict.fromkeys(["regression", "flow", "mip", *args.objectives])]
         stem = "population_custom"
+    if args.rows:
+        runs = [run for run in runs if run[0] in args.rows]
+        if not runs:
+            parser.error(f"--rows: none of {' '.join(args.rows)} is a row of {stem}.csv")
     rows = [measure(label, config, args.seed) for label, _, _ in tqdm(runs, desc="objectives")]
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{stem}.csv"
@@ -250,6 +285,8 @@ def main(argv: list[str] | None = None) -> None:
         for row in rows:
             writer.writerow([row["objective"], *(f"{row[k]:.4f}" for k in keys[1:])])
     plot(rows, args.out / f"{stem}.png")
+    command = ["python", "-m", "toyexp.population", *(sys.argv[1:] if argv is None else argv)]
+    records.write_run_txt(args.out, command, f"seed {args.seed}", name=f"{stem}_run.txt")
     print(" ".join(f"{k:>16s}" if i else f"{k:30s}" for i, k in enumerate(keys)))
     for r in rows:
         print(" ".join(f"{r[k]:16.3f}" if i else f"{r[k]:30s}" for i, k in enumerate(keys)))

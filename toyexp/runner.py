@@ -10,7 +10,7 @@ it is built from, usable from notebooks too (``toyexp.tables`` summarises and pr
 
 Objective specs: ``name[variant]@nfe:noise``, every part but the name optional.
 
-- ``name`` is a name ``toyexp.objectives.get`` resolves (the paper's ten, the shortcut policies
+- ``name`` is a name ``toyexp.gcp.objectives.get`` resolves (the paper's ten, the shortcut policies
   ``ctm``, ``lmd``, ``meanflow``, any objective file added to that folder); ``[variant]`` a
   value of its ``VARIANTS`` (e.g. ``tsd[appendix]``) or a label of its ``NAMED_OPTIONS``
   (``straight_flow[toy_code]``, the authors' toy code's "straight flow",
@@ -33,7 +33,7 @@ process, so one flow serves as every distilled row's teacher and the flow row), 
 Flow-map objectives (``OBS_EXTRA``) get a network with that many more observation inputs.
 ``python -m toyexp --shortcuts`` compares them with flow and MIP (claim S1, ``SHORTCUT_*``).
 
-Two ways to train, one trainer and one numeric path (``toyexp.train``). ``run_job`` trains one
+Two ways to train, one trainer and one numeric path (``toyexp.gcp.train``). ``run_job`` trains one
 network alone; ``run_seeds`` trains the seeds of one network together (``train.fit_seeds``), in
 less time where the network is narrow (``BATCH_SEEDS_UP_TO``). Each seed's network is bit for
 bit the one ``run_job`` trains, so ``--seeds 0`` and ``--seeds 0 1 2`` give the same seed-0 rows.
@@ -48,7 +48,8 @@ from functools import lru_cache
 
 import torch
 
-from . import nets, objectives, tasks, train
+from . import tasks
+from .gcp import nets, objectives, train
 
 CONDS = ("film", "concat")
 LOSSES = ("l2", "l1")

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import torch
 
-from . import files, records, tasks
+from . import tasks
+from .plumbing import files, records
 from .runner import task_data
 
 

@@ -18,7 +18,8 @@ from types import ModuleType
 
 import torch
 
-from . import records, tasks
+from . import tasks
+from .plumbing import records
 from .runner import task_data
 from .tables import plot_steps, reference_rows, summarize, table
 

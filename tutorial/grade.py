@@ -15,6 +15,10 @@ line per exercise is printed:
 then each notebook's and the overall total. Exit status: 0 when every exercise of every notebook
 passed, 1 otherwise, 2 (one line on stderr) when a notebook cannot be read.
 
+A grade is always of the full coursework: the kernel never gets ``TUTORIAL_QUICK`` (the tiny
+budget of the test suite, under which the Push-T lab of notebook 06 grades no score), so that
+lab trains for minutes, and the default time allowed per notebook covers it.
+
 The grade is only as trustworthy as the kernel: a notebook can rewrite ``run`` or the log file.
 An instructor reads the notebook too.
 """
@@ -30,12 +34,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tutorial.checks import LOG_ENV, STRICT_ENV
+from tutorial.checks import LOG_ENV, QUICK_ENV, STRICT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 #: an exercise is a call ``run(check_x, ...)`` (``run(module.check_x, ...)`` too)
 EXERCISE = re.compile(r"\brun\(\s*(?:\w+\.)*(check_\w+)")
-DEFAULT_TIMEOUT = 600.0
+#: seconds per notebook: enough for 06, whose Push-T lab trains a policy (its text: the minutes)
+DEFAULT_TIMEOUT = 1800.0
 
 
 @dataclass
@@ -101,6 +106,7 @@ def grade(path: str, nb, timeout: float = DEFAULT_TIMEOUT) -> Grade:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
         env[STRICT_ENV], env[LOG_ENV] = "1", str(log)
+        env.pop(QUICK_ENV, None)  # a grade is of the full coursework, never the tiny budget
         deadline = time.monotonic() + timeout
 
         def remaining(_cell) -> int:  # nbclient's per-cell timeout: what is left of the budget

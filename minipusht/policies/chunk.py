@@ -26,18 +26,18 @@ import numpy as np
 import torch
 
 from minipusht.env import GOAL_POSE, T_CORNERS
-from toyexp import objectives
-from toyexp.nets import CONDITIONINGS, ConditionalMLP, TemporalUNet
-from toyexp.objectives._common import NORMS
-from toyexp.objectives.flow import TIME_SAMPLINGS
-from toyexp.train import OptimConfig, option
+from toyexp.gcp import objectives
+from toyexp.gcp.nets import CONDITIONINGS, ConditionalMLP, TemporalUNet
+from toyexp.gcp.objectives._common import NORMS
+from toyexp.gcp.objectives.flow import TIME_SAMPLINGS
+from toyexp.gcp.train import OptimConfig, option
 
 OBS_FEATURES = ("keypoints", "state", "block")
 FEATURE_DIMS = {"keypoints": 18, "state": 5, "block": 6}
 # "absolute": actions are PD targets in pixels; "relative": targets minus the agent's current
 # position; "block": targets in the block's frame at the time of the prediction.
 ACTION_FRAMES = ("absolute", "relative", "block")
-ARCHS = ("mlp", "unet")  # toyexp.nets.ConditionalMLP, toyexp.nets.TemporalUNet
+ARCHS = ("mlp", "unet")  # toyexp.gcp.nets.ConditionalMLP, toyexp.gcp.nets.TemporalUNet
 
 
 # The fields of the first shipped checkpoints: always in the cache key. A field added since is
@@ -68,7 +68,7 @@ PRESETS = {
 
 
 def _option(help: str, *, before=MISSING, **kwargs) -> dict:
-    """``toyexp.train.option`` plus ``before``: the value runs had before the field existed,
+    """``toyexp.gcp.train.option`` plus ``before``: the value runs had before the field existed,
     where it is not the default (see ``FIRST_FIELDS``)."""
     return option(help, **kwargs) | ({} if before is MISSING else {"before": before})
 
@@ -84,7 +84,7 @@ def _redefault(name: str, default, **metadata):
 class TrainConfig(OptimConfig):
     """Everything that determines a trained network (the checkpoint cache key hashes it).
 
-    The optimisation fields are ``toyexp.train.OptimConfig``'s (this config is one, with
+    The optimisation fields are ``toyexp.gcp.train.OptimConfig``'s (this config is one, with
     Push-T's defaults), passed whole to ``fit``; ``device`` is where it trains (not in the key).
     ``variant`` is passed to objectives that have one (their ``VARIANTS``); ``loss`` is the norm
     ("l2"/"l1"). ``arch`` picks the network (``hidden`` is the MLP's width or the U-Net's base
@@ -98,7 +98,7 @@ class TrainConfig(OptimConfig):
     one objective file means one loss on the toy tasks and on Push-T alike. The authors' code
     averages over the horizon and scales the loss (``--preset paper``); with Adam and no
     gradient clipping, as in this recipe, the two differ only through Adam's ``eps``
-    (``toyexp.train`` explains why; the results README measures it on Push-T).
+    (``toyexp.gcp.train`` explains why; the results README measures it on Push-T).
     """
 
     steps: int = _redefault("steps", 10_000)
@@ -107,7 +107,7 @@ class TrainConfig(OptimConfig):
     objective: str = field(
         default="mip",
         metadata=_option(
-            "objective: the paper's, or a file in toyexp/objectives/", type=objectives.argument
+            "objective: the paper's, or a file in toyexp/gcp/objectives/", type=objectives.argument
         ),  # fmt: skip
     )
     variant: str | None = field(
@@ -162,7 +162,7 @@ class TrainConfig(OptimConfig):
         return out
 
     def optim(self) -> OptimConfig:
-        """The optimisation part, what ``toyexp.train.fit`` takes."""
+        """The optimisation part, what ``toyexp.gcp.train.fit`` takes."""
         return OptimConfig.of(self)
 
     @classmethod

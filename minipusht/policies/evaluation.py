@@ -30,7 +30,7 @@ from minipusht.env import WORKSPACE, reset_state_of
 from minipusht.policies import Policy
 from minipusht.policies.chunk import ChunkPolicy, demo_steps
 from minipusht.policies.training import DEFAULT_DATA
-from toyexp.batched import RANDOM_DRAWS, SeedDraws
+from toyexp.gcp.batched import RANDOM_DRAWS, SeedDraws
 
 # Rows per network call in ``evaluate``: fixed, so that a row's float rounding never depends on
 # the batch; large, since a call of these small networks costs mostly its per-call overhead
@@ -41,7 +41,7 @@ BLOCK = 61
 
 
 class PerEpisodeDraws(SeedDraws):
-    """``toyexp.batched.SeedDraws`` for a batch of K episodes, one generator each: a draw from
+    """``toyexp.gcp.batched.SeedDraws`` for a batch of K episodes, one generator each: a draw from
     ``placeholder`` of ``K * m`` rows gives each episode ``m`` consecutive rows from its own
     generator (``m = 1`` for one sample per row; flow's mean action draws ``n_samples`` rows per
     row after ``repeat_interleave``)."""

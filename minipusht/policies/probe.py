@@ -215,8 +215,9 @@ def perturbed_histories(
     rng = np.random.default_rng(seed)
     env = gym.make(ENV_ID).unwrapped
     steps = demos.steps
-    # The first action of each chunk is the demonstrated action of the step.
-    act_z = ZScore(demos.act_z.mean[-1], demos.act_z.std[-1])
+    # The first action of each chunk is the demonstrated action of the step; demos.act_z holds
+    # one mean and std per action coordinate (x, y), so eta is in each coordinate's own units.
+    act_z = demos.act_z
     nominal, perturbed, etas = [], [], []
     for i in index:
         history, action = steps["histories"][i], steps["chunks"][i, 0]
@@ -243,11 +244,13 @@ def off_manifold_norm(pred: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """``min_c || pred - A c ||`` per row: ``pred (B, D)``, ``neighbours (B, k, D)`` -> ``(B,)``.
 
     With ``k >= D`` the span is the whole space (for generic chunks) and the norm is 0, so ``k``
-    must stay well below ``D`` (a 16 x 2 chunk has D = 32).
+    must stay well below ``D`` (a 16 x 2 chunk has D = 32). Neighbours may repeat a chunk (the
+    same demonstration step reached twice), which makes ``A`` rank-deficient: the SVD solver
+    (``gelsd``) returns the least-squares minimum there, the default QR one (``gelsy``) need not.
     """
     a = torch.as_tensor(neighbours, dtype=torch.float64).transpose(1, 2)  # (B, D, k)
     b = torch.as_tensor(pred, dtype=torch.float64).unsqueeze(-1)  # (B, D, 1)
-    coef = torch.linalg.lstsq(a, b).solution
+    coef = torch.linalg.lstsq(a, b, driver="gelsd").solution
     return torch.linalg.vector_norm(b - a @ coef, dim=(1, 2)).numpy()
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toyexp import files
+from toyexp.plumbing import files
 
 
 def filmstrip(

@@ -33,9 +33,10 @@ from minipusht.policies.chunk import (
     TrainConfig,
     make_samples,
 )
-from toyexp import files, objectives, records
-from toyexp.train import fit, training_device
-from toyexp.train import flop_per_step as count_step_flop
+from toyexp.gcp import objectives
+from toyexp.gcp.train import fit, training_device
+from toyexp.gcp.train import flop_per_step as count_step_flop
+from toyexp.plumbing import files, records
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_DIR = ROOT / "checkpoints"
@@ -47,7 +48,7 @@ DEFAULT_DATA = "deterministic_s0_n1000"
 def net_layout(config: TrainConfig) -> list[list]:
     """Name and shape of every parameter of the network ``config`` builds.
 
-    Part of the cache key, so that a change to ``toyexp.nets`` (a new input layer, say) makes
+    Part of the cache key, so that a change to ``toyexp.gcp.nets`` (a new input layer, say) makes
     old checkpoints miss the cache instead of failing to load into the new architecture.
     """
     net = ChunkPolicy.build_net(config)
@@ -174,6 +175,22 @@ def load_policy(
     return load_checkpoint(path)[0]
 
 
+def training_data(
+    config: TrainConfig, ds: data.Dataset
+) -> tuple[tuple[torch.Tensor, torch.Tensor], tuple[Normaliser, Normaliser]]:
+    """What ``train`` hands ``fit``: the demonstrations of ``ds`` as chunked samples
+    (``make_samples``), each side scaled to [-1, 1] by a ``Normaliser`` fitted on them.
+
+    Returns ``((obs (N, n_obs * D), act (N, horizon, 2)), (obs_norm, act_norm))``: float32
+    tensors, and the two normalisers a ``ChunkPolicy`` needs to read the network out.
+    """
+    obs, act = make_samples(ds.episodes(config.labels), config)
+    obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
+    obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
+    act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
+    return (obs_t, act_t), (obs_norm, act_norm)
+
+
 def train(
     config: TrainConfig,
     dataset: str = DEFAULT_DATA,
@@ -188,7 +205,7 @@ def train(
     """A policy trained with ``config`` on ``dataset`` (name or path) from ``seed``.
 
     Loads the matching checkpoint when there is one (unless ``retrain``); otherwise trains with
-    ``toyexp.train.fit`` (``torch.manual_seed(seed)`` for the initialisation, ``seed`` for the
+    ``toyexp.gcp.train.fit`` (``torch.manual_seed(seed)`` for the initialisation, ``seed`` for the
     batches and noise), writes the checkpoint to ``.cache/minipusht/`` and reloads it.
     With ``curve``, training pauses at ``curve_points`` evenly spaced steps (the last one
     included) and ``curve(policy, point)`` measures the weights so far (EMA ones under EMA, as
@@ -205,8 +222,8 @@ def train(
     included: a sweep's worker trains into a fresh one and hands the files back to the caller
     (``minipusht.policies.zoo.prepare``).
     Returns (policy, metadata) where metadata has ``path``, ``train_seconds``, ``loss_history``,
-    ``machine`` (``toyexp.records.machine()`` of the training process; absent in checkpoints
-    written before it was recorded) and ``curve`` when measured.
+    ``machine`` (``toyexp.plumbing.records.machine()`` of the training process; absent in
+    checkpoints written before it was recorded) and ``curve`` when measured.
     """
     ds = data.load(dataset)
     existing = None if retrain else find_checkpoint(config, ds.sha256, seed, cache_dir)
@@ -229,11 +246,8 @@ def train(
         )
         teacher_kwargs = {"teacher": teacher.net.requires_grad_(False)}
         teacher_seconds = float(teacher_meta["train_seconds"])
-    obs, act = make_samples(ds.episodes(config.labels), config)
-    obs_norm, act_norm = Normaliser.fit(obs), Normaliser.fit(act)
     training_device(config.device)  # ValueError before any work when it is not available here
-    obs_t = torch.as_tensor(obs_norm.encode(obs).reshape(len(obs), -1), dtype=torch.float32)
-    act_t = torch.as_tensor(act_norm.encode(act), dtype=torch.float32)
+    (obs_t, act_t), (obs_norm, act_norm) = training_data(config, ds)
     torch.manual_seed(seed)
     net = ChunkPolicy.build_net(config)
     points, paused = [], 0.0
@@ -278,7 +292,7 @@ def train(
         loss_history=[
             float(np.mean(history[i : i + every])) for i in range(0, len(history), every)
         ],
-        n_samples=len(obs),
+        n_samples=len(obs_t),
         machine=records.machine(),  # CPU, kernel path, threads, versions: what it trained on
         **({"curve": points} if curve is not None else {}),
     )
@@ -291,7 +305,7 @@ def train(
 
 def flop_per_step(config: TrainConfig) -> int:
     """FLOP of one training step (loss, backward) of ``config``'s objective and network on one
-    batch of random data (``toyexp.train.flop_per_step``: matmuls and convolutions; the
+    batch of random data (``toyexp.gcp.train.flop_per_step``: matmuls and convolutions; the
     optimiser's and the elementwise work are left out, a few per cent here)."""
     net = ChunkPolicy.build_net(config)
     gen = torch.Generator().manual_seed(0)

@@ -27,7 +27,8 @@ from minipusht.policies.training import (
     read_state,
     train,
 )
-from toyexp import cluster, files, objectives
+from toyexp.gcp import objectives
+from toyexp.plumbing import cluster, files
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -47,7 +48,7 @@ VARIANTS = (
     ("mip_dagger_obs", None),
 )
 P1_OBJECTIVES = ("regression", "flow", "mip", "straight_flow", "residual_regression")
-SHIP_LIMIT_MB = 45  # all shipped checkpoints together
+SHIP_LIMIT_MB = 47  # all shipped checkpoints together
 HORIZONS = (1, 8, 16, 32)
 
 
@@ -163,7 +164,7 @@ def prepare(
     """Train every entry that is not cached yet, ``jobs`` at a time, each on ``threads`` torch
     threads whether it trains in a worker or, alone, in this process (thread counts change
     float reductions, so one cache key gets one numeric path); on the executor of
-    ``toyexp.sweep.use`` when one is set, a dask cluster's say; on ``device`` (the config's
+    ``toyexp.plumbing.sweep.use`` when one is set, a dask cluster's say; on ``device`` (the config's
     ``device``, sent with each task; not part of the cache key).
 
     Each task returns its checkpoints' bytes and this process writes them into its own

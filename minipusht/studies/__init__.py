@@ -139,7 +139,7 @@ class Study:
     def add_to(self, parser: argparse.ArgumentParser) -> None:
         """Every study's options (``--out``, ``--seeds``, ``--jobs``, ``--episodes`` where it
         runs episodes) with this study's defaults; its own are ``options``."""
-        from toyexp import cli
+        from toyexp.plumbing import cli
 
         parser.add_argument(
             "--out", default=None, help=f"results folder (default: outputs/minipusht/{self.name})"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from minipusht import report
 from minipusht.policies import Policy, training, zoo
-from toyexp import cluster
+from toyexp.plumbing import cluster
 
 
 def out_dir(name: str, out: str | Path | None = None) -> Path:

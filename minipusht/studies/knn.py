@@ -21,7 +21,7 @@ from minipusht.policies import probe, zoo
 from minipusht.policies.nearest_neighbour import NearestNeighbourPolicy
 from minipusht.policies.training import DEFAULT_DATA
 from minipusht.studies import Study, common
-from toyexp.records import read_csv
+from toyexp.plumbing.records import read_csv
 
 PAPER = {1: 0.00, 8: 0.04, 16: 0.12, 32: 0.02}  # Tool-Hang success by chunk length
 SUBSETS = 3  # seed s uses demonstrations s, s + 3, s + 6, ...

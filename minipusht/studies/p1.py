@@ -34,7 +34,7 @@ from minipusht.policies.render import filmstrip, rollout_gif
 from minipusht.policies.training import DEFAULT_DATA, find_checkpoint
 from minipusht.report import mean_std, write_csv
 from minipusht.studies import Option, Study, common
-from toyexp.cli import count
+from toyexp.plumbing.cli import count
 
 OBJECTIVES = zoo.P1_OBJECTIVES
 EPISODES = 200  # per policy: the headline table

@@ -30,7 +30,7 @@ from minipusht import report
 from minipusht.policies.chunk import TrainConfig
 from minipusht.policies.training import flop_per_step
 from minipusht.studies import Option, Study, common
-from toyexp import records, sweep
+from toyexp.plumbing import records, sweep
 
 # The TrainConfig default before this search (the default now is the search's outcome).
 BASE = TrainConfig(arch="mlp", obs="keypoints", hidden=128, depth=3, steps=20_000, ema=None,

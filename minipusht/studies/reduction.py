@@ -7,7 +7,7 @@ Not a claim of the paper: a check of a convention the reproduction chose. Each o
 defines its loss as the paper's equation writes it, the error summed over every action of the
 chunk (``loss_reduction="sum"``); the authors' code sums over the action's own dimensions and
 averages over the horizon, the same loss divided by H = 16 (``"horizon_mean"``, see
-``toyexp.train``). The recipe trains with Adam and no gradient clipping, whose step does not see
+``toyexp.gcp.train``). The recipe trains with Adam and no gradient clipping, whose step does not see
 a constant factor on the loss but through Adam's ``eps``, so the two should train alike; this
 measures whether they do, for MIP (the paper's method), on the P1 evaluation states
 (``common``). The ``"sum"`` policies are P1's own.

@@ -34,8 +34,8 @@ REPORT_MATCHES = ("flow@9:zero", "straight_flow[toy_code]@9")
 class Config:
     """Data size and the training budget of one task configuration.
 
-    ``hidden``/``depth`` size ``toyexp.nets.ConditionalMLP``; ``steps``, ``batch_size`` and
-    ``lr`` go to ``toyexp.train.fit``; ``full_steps`` replaces ``steps`` under ``--full`` (which
+    ``hidden``/``depth`` size ``toyexp.gcp.nets.ConditionalMLP``; ``steps``, ``batch_size`` and
+    ``lr`` go to ``toyexp.gcp.train.fit``; ``full_steps`` replaces ``steps`` under ``--full`` (which
     also sets hidden 256, depth 3). ``conds`` are the network conditionings run when the
     command line does not choose (``--cond``/``--full``). ``n_draws`` is the number of z draws
     of a ``:mean`` read-out. ``params`` holds the task's own data parameters.

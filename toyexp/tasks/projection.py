@@ -47,7 +47,7 @@ import math
 
 import torch
 
-from .. import files
+from ..plumbing import files
 from ._common import (
     REPORT_MATCHES,
     STANDARD_OBJECTIVES,

@@ -14,7 +14,7 @@ the evaluation grid (the authors' definitions; the paper's best figure, 0.003197
 
 import torch
 
-from .. import files
+from ..plumbing import files
 from ._common import (
     REPORT_MATCHES,
     STANDARD_OBJECTIVES,

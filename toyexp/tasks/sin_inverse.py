@@ -33,7 +33,7 @@ regression trained with the next seed.
 
 import torch
 
-from .. import files
+from ..plumbing import files
 from ._common import Config, Data, grid, seeds_label
 
 NAME = "sin_inverse"

@@ -17,6 +17,16 @@ When ``TUTORIAL_GRADE_LOG`` names a file, ``run`` appends one JSON line per chec
 exercise, its outcome (``passed``, ``wrong`` or ``not attempted``) and the hint. That is how the
 grading command learns each exercise's outcome from the kernel.
 
+An ungraded exercise (notebook 03's appendix) is checked with ``practice`` instead of ``run``:
+the same outcomes, printed, but never logged, so the grading command neither sees nor counts
+it, and an untouched stub is a failure only where ``strict()`` was called in the kernel (the
+solutions notebooks), not under the grading command.
+
+A grader that trains for minutes (the Push-T lab of notebook 06) has a *tiny budget* for the
+test suite: when the environment variable ``TUTORIAL_QUICK`` is ``1`` (``conftest.py`` sets it
+for every test and notebook run; ``quick()`` reads it) it checks the machinery and says that it
+graded no score. The grading command never passes it to the kernel it starts.
+
 One module per notebook (``tutorial/checks/<topic>.py``) holds that notebook's check functions.
 """
 
@@ -27,6 +37,7 @@ from typing import Any
 
 STRICT_ENV = "TUTORIAL_STRICT"
 LOG_ENV = "TUTORIAL_GRADE_LOG"
+QUICK_ENV = "TUTORIAL_QUICK"
 _strict = False
 
 
@@ -42,6 +53,11 @@ def strict(on: bool = True) -> None:
 
 def is_strict() -> bool:
     return _strict or os.environ.get(STRICT_ENV) == "1"
+
+
+def quick() -> bool:
+    """Whether the graders that train for minutes run on their tiny budget (``QUICK_ENV``)."""
+    return os.environ.get(QUICK_ENV) == "1"
 
 
 def hint(exc: BaseException) -> str:
@@ -81,4 +97,21 @@ def run(check: Callable[..., Any], *answer: Any) -> bool:
         raise
     _record(name, "passed")
     print(f"{name}: passed.")
+    return True
+
+
+def practice(check: Callable[..., Any], *answer: Any) -> bool:
+    """``run`` for an ungraded exercise: ``check(*answer)``, the outcome printed, nothing logged
+    for the grading command. An untouched stub is "not attempted yet", a failure
+    (``NotAttempted``) only after ``strict()`` in this kernel; a wrong answer raises as in
+    ``run``. Returns True when the check passed."""
+    name = check.__name__
+    try:
+        check(*answer)
+    except NotImplementedError:
+        if _strict:
+            raise NotAttempted(f"{name}: not attempted (practice, but strict() is on)") from None
+        print(f"{name}: not attempted yet (practice, not graded).")
+        return False
+    print(f"{name}: passed (practice, not graded).")
     return True

@@ -1,13 +1,13 @@
 """Checks for the capstone of ``tutorial/01_objectives.ipynb``: an objective of your own.
 
-The student writes one file, ``toyexp/objectives/<name>.py``, with ``NAME``, ``COMPONENTS``,
-``DEFAULT_NFE``, ``loss`` and ``sample`` (the interface of ``toyexp/objectives/__init__.py``).
+The student writes one file, ``toyexp/gcp/objectives/<name>.py``, with ``NAME``, ``COMPONENTS``,
+``DEFAULT_NFE``, ``loss`` and ``sample`` (the interface of ``toyexp/gcp/objectives/__init__.py``).
 ``check_capstone(name)`` loads it *by name* (``objectives.get``; a dotted module path also works)
 and grades what the library's consumers rely on:
 
 * it is the student's own: not a library objective by name (``"mip"``), by module path
-  (``toyexp.objectives.mip``) or by identity (a ``loss`` or ``sample`` that is, names, imports or
-  calls a library objective's; ``toyexp.objectives._common``'s helpers are allowed);
+  (``toyexp.gcp.objectives.mip``) or by identity (a ``loss`` or ``sample`` that is, names,
+  imports or calls a library objective's; ``toyexp.gcp.objectives._common``'s helpers are allowed);
 * the interface: the flags are booleans, ``DEFAULT_NFE`` is one of ``VALID_NFE``, the docstring
   states the method;
 * ``loss``: differentiable per-sample losses ``(B,)`` for single actions and for chunks
@@ -20,7 +20,7 @@ and grades what the library's consumers rely on:
   instead of ``t* a`` fails);
 * the toy CLI: ``python -m toyexp --objectives <name>`` parses it and trains one small network
   on a toy task (run in-process here, without writing files);
-* learning: ``toyexp.train.fit(name, ...)`` on the unimodal toy (a = sin(2 o) + noise), read out
+* learning: ``toyexp.gcp.train.fit(name, ...)`` on the unimodal toy (a = sin(2 o) + noise), read out
   with ``sample``, recovers E[a | o] within ``TOL``, as every objective of the course does.
 
 ``describe(name)`` then trains it on the bimodal toy (the notebook's budget, 1000 steps) and sorts
@@ -35,7 +35,8 @@ import types
 
 import torch
 
-from toyexp import nets, objectives, population, runner, train
+from toyexp import population, runner
+from toyexp.gcp import nets, objectives, train
 
 from . import guard
 
@@ -58,7 +59,7 @@ def refuse_library(name: str, module: types.ModuleType) -> None:
         refs = guard.reaches(getattr(module, attr), against)
         assert not refs, (
             f"{name}.{attr} is the library's ({'; '.join(refs)}): write your own {attr} (the "
-            "helpers of toyexp.objectives._common are fine)"
+            "helpers of toyexp.gcp.objectives._common are fine)"
         )
 
 
@@ -71,7 +72,7 @@ def load(name) -> types.ModuleType:
     try:
         module = objectives.get(name)
     except ValueError as exc:
-        where = f"toyexp/objectives/{name}.py" if "." not in name else name
+        where = f"toyexp/gcp/objectives/{name}.py" if "." not in name else name
         raise AssertionError(
             f"objectives.get({name!r}) fails: {exc}. Create {where} with NAME = "
             f"{name.rsplit('.', 1)[-1]!r} (or give the dotted path of a module elsewhere)"
@@ -106,7 +107,7 @@ def check_interface(module) -> None:
     doc = (module.__doc__ or "").strip()
     assert len(doc) >= 100, (
         "start the file with a docstring that states the loss and the inference rule (as every "
-        "file in toyexp/objectives/ does) and the behaviour you predict on the bimodal toy"
+        "file in toyexp/gcp/objectives/ does) and the behaviour you predict on the bimodal toy"
     )
 
 
@@ -130,7 +131,7 @@ def check_loss(module) -> None:
         assert torch.is_tensor(value) and tuple(value.shape) == (obs.shape[0],), (
             f"loss must return the per-sample losses, shape ({obs.shape[0]},) (act shape "
             f"{shape}), got {tuple(getattr(value, 'shape', ())) or type(value)}: sum the error "
-            "over the action dimensions, not over the batch (toyexp.objectives._common.error)"
+            "over the action dimensions, not over the batch (toyexp.gcp.objectives._common.error)"
         )
         value = value.mean()
         assert torch.isfinite(value), f"loss is not finite for act shape {shape}"

@@ -141,14 +141,14 @@ class Against:
 
 
 #: the objectives' shared modules: allowed to the capstone, refused to the from-scratch labs
-SHARED = ("toyexp.objectives._common", "toyexp.objectives._flowmap")
+SHARED = ("toyexp.gcp.objectives._common", "toyexp.gcp.objectives._flowmap")
 
 
 def library_objectives(shared: bool = True) -> Against:
     """Every library objective's ``loss``, ``sample`` and ``integrate``, with the helpers of
     their own modules. ``shared=False`` also refuses every function of the objectives' shared
     modules (``SHARED``): a lab written "with the network call only" may not use them."""
-    from toyexp import objectives
+    from toyexp.gcp import objectives
 
     return Against(
         *(
@@ -158,7 +158,7 @@ def library_objectives(shared: bool = True) -> Against:
             if hasattr(module, attr)
         ),
         forbid=() if shared else tuple(f"{name}.*" for name in SHARED),
-        label="the library's objectives (toyexp.objectives)",
+        label="the library's objectives (toyexp.gcp.objectives)",
     )
 
 

@@ -12,7 +12,8 @@ import types
 
 import torch
 
-from toyexp import nets, objectives, population, train
+from toyexp import population
+from toyexp.gcp import nets, objectives, train
 
 from .guard import call_without, library_objectives
 
@@ -42,7 +43,7 @@ def _as_objective(name: str, loss) -> types.ModuleType:
     """A stand-in objective module for ``train.fit`` whose loss is the student's. The lab's
     losses are batch means (a scalar, as the lab asks); ``fit`` takes per-sample losses
     ``(B,)``: the scalar repeated B times has the same mean and gradient, on ``fit``'s one path
-    for this one network (``toyexp.train``)."""
+    for this one network (``toyexp.gcp.train``)."""
     module = types.ModuleType(name)
     module.NAME = name
     module.loss = lambda net, obs, act, generator=None: loss(net, obs, act, generator).expand(

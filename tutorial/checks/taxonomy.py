@@ -2,21 +2,22 @@
 
 import torch
 
-from toyexp import nets, objectives
+from toyexp.gcp import nets, objectives
 
 from .guard import Against, call_without, library_objectives
 
 LIBRARY_NAMES = ("residual_regression", "mip_nosup")  # the exercise's two library objectives
 #: check_components grades against the library's COMPONENTS of those two
-COMPONENTS = Against(*(f"toyexp.objectives.{name}.COMPONENTS" for name in LIBRARY_NAMES))
+COMPONENTS = Against(*(f"toyexp.gcp.objectives.{name}.COMPONENTS" for name in LIBRARY_NAMES))
 #: check_regression_loss grades against the library's objectives (the loss is written from scratch)
 REGRESSION = library_objectives(shared=False)
 #: check_sf_l1_optimum: derived, not trained or sampled (the library's objectives, training loop
 #: and toy data are refused)
 L1_OPTIMUM = Against(
     *REGRESSION.functions,
-    forbid=("toyexp.train.*", "toyexp.population.*"),
-    label="training or sampling the toy (toyexp.objectives, toyexp.train, toyexp.population)",
+    forbid=("toyexp.gcp.train.*", "toyexp.population.*"),
+    label="training or sampling the toy "
+    "(toyexp.gcp.objectives, toyexp.gcp.train, toyexp.population)",
 )
 
 

@@ -6,7 +6,7 @@
 
     inference:  a0 = pi(o, 0, 0),   a1 = pi(o, t1 a0, t1),   a = pi(o, t2 a1, t2)
 
-MIP (``toyexp/objectives/mip.py``) with one more supervised denoising pass in between. Every
+MIP (``toyexp/gcp/objectives/mip.py``) with one more supervised denoising pass in between. Every
 pass regresses the clean action: the first from a zero input (regression, optimum E[a | o]), the
 others from the action noised to t1 and t2. At inference each noisy pass is handed t times the
 previous pass's output, with z = 0, as in MIP. ``nfe`` = 1, 2 or 3 stops after that many passes
@@ -15,9 +15,9 @@ previous pass's output, with z = 0, as in MIP. ``nfe`` = 1, 2 or 3 stops after t
 Prediction on the bimodal toy (a = +-1): the last pass sees t2 a1 with a1 already pushed
 towards the majority mode, so the policy snaps to a mode, deterministically, as MIP does.
 
-Copied to ``toyexp/objectives/mip3.py`` this file is the objective ``"mip3"``; from here it loads
-as ``objectives.get("tutorial.solutions.mip3")``. It imports the shared helpers by their absolute
-path so that it works from either place.
+Copied to ``toyexp/gcp/objectives/mip3.py`` this file is the objective ``"mip3"``; from here it
+loads as ``objectives.get("tutorial.solutions.mip3")``. It imports the shared helpers by their
+absolute path so that it works from either place.
 
 Draw order per call of ``loss``: z (shape of ``act``).
 
@@ -26,7 +26,7 @@ Taxonomy: stochasticity injection and supervised iteration, no distributional le
 
 import torch
 
-from toyexp.objectives._common import action_shape, at_time, check_batch, choose, error
+from toyexp.gcp.objectives._common import action_shape, at_time, check_batch, choose, error
 
 NAME = "mip3"
 COMPONENTS = {"distributional": False, "stochasticity": True, "supervised_iteration": True}
@@ -34,7 +34,7 @@ DEFAULT_NFE = 3
 VALID_NFE = (1, 2, 3)
 NOISE_MODES = ("zero",)
 DEFAULT_NOISE = "zero"
-TRAIN_PASSES = 3  # network passes per training step (toyexp.objectives)
+TRAIN_PASSES = 3  # network passes per training step (toyexp.gcp.objectives)
 TIMES = (0.5, 0.9)
 
 

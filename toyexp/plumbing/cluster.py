@@ -3,7 +3,7 @@
     python -m minipusht zoo --scheduler tcp://10.0.0.5:8786
     python -m toyexp --task lie --scheduler tcp://10.0.0.5:8786
 
-``connect(address)`` hands every later ``toyexp.sweep.run`` to the scheduler's workers
+``connect(address)`` hands every later ``toyexp.plumbing.sweep.run`` to the scheduler's workers
 (``sweep.use(Client(address).get_executor())``, what ``--scheduler`` does). ``each`` runs a
 sweep whose tasks *return* what they made (the zoo's checkpoints as bytes, result rows): one
 tqdm bar in the caller advances as tasks finish wherever they run, and a task that raises, or
@@ -27,7 +27,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from toyexp import files, sweep
+from toyexp.plumbing import files, sweep
 
 TIMEOUT = 10.0  # seconds to wait for a scheduler to answer
 
@@ -90,7 +90,7 @@ def use_scheduler(address: str | None, prog: str) -> None:
 
 def store(blobs: dict[str, bytes], folder: str | Path) -> list[Path]:
     """Write every ``name: bytes`` of ``blobs`` into ``folder``, each atomically
-    (``toyexp.files.write_bytes``)."""
+    (``toyexp.plumbing.files.write_bytes``)."""
     paths = [Path(folder) / name for name in blobs]
     for path, blob in zip(paths, blobs.values(), strict=True):
         files.write_bytes(path, blob)

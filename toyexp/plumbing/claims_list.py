@@ -1,9 +1,9 @@
-"""The registry's rows (``toyexp.claims``): one ``Claim`` per claim ID, in the order of the
+"""The registry's rows (``toyexp.plumbing.claims``): one ``Claim`` per claim ID, in the order of the
 claims list. Numbers here are copied from the committed results they link (each decimal is
 checked against those files by ``tests/test_claims.py``); when a result is regenerated, its row
-is rewritten and the README table with ``python -m toyexp.claims --write``."""
+is rewritten and the README table with ``python -m toyexp.plumbing.claims --write``."""
 
-from toyexp.claims import Claim
+from toyexp.plumbing.claims import Claim
 
 TOY = "toyexp/results/README.md"
 PUSHT = "minipusht/results/README.md"
@@ -64,8 +64,8 @@ CLAIMS = [
         "0.90, flow 0.45",
         "100 ambiguous states (near neighbours, distant chunks) x 64 perturbations, 3 seeds, P1 "
         "policies, eps 0.1. As printed: regression 9.05, MIP 8.99, flow 10.34; by finite "
-        "difference: regression 1.28, MIP 1.36, flow 1.89 (flow - regression +0.62 "
-        "[+0.16, +1.07]).",
+        "difference: regression 1.28, MIP 1.36, flow 1.89 (flow - regression +0.61 "
+        "[+0.17, +1.06]).",
         ("python -m minipusht lipschitz --seeds 0 1 2 --out minipusht/results",),
         "**not reproduced**: flow is steeper than regression by both estimates, paired by seed",
         ("minipusht/results/lipschitz.csv",),
@@ -73,10 +73,12 @@ CLAIMS = [
     ),
     Claim(
         "M1", "flow with z = 0 / z ~ N / mean z, Push-T: 0.97 / 0.97 / 0.95",
-        "P1 flow, 3 seeds x 100 episodes, score 0.957 / 0.963 / 0.897; paired against z ~ N: "
-        "z = 0 -0.007 [-0.077, +0.064], mean z -0.066 [-0.203, +0.070].",
+        "P1 flow, 3 seeds x 100 test episodes, score 0.940 / 0.955 / 0.862; paired against z "
+        "~ N: z = 0 -0.015 [-0.050, +0.021], mean z -0.093 [-0.192, +0.006] (z = 0's success "
+        "+0.05 [+0.00, +0.11], better).",
         ("python -m minipusht mean_action --seeds 0 1 2 --out minipusht/results",),
-        "**reproduced**: the deterministic read-outs are level with sampling",
+        "**reproduced**: the deterministic read-outs are level with sampling in score (the mean "
+        "over z lower by an interval that only just reaches 0)",
         ("minipusht/results/mean_action.csv", "minipusht/results/mean_action_paired.csv"),
         f"{PUSHT}#m1-flows-sampling-noise-mean_action", "tutorial/06_minipusht.ipynb",
     ),
@@ -96,7 +98,7 @@ CLAIMS = [
         "M3", "one cluster of sampled actions at symmetric states; Q does not separate clusters",
         "4 ambiguous states x 3 seeds, 256 flow samples: 2-means separation 4.54 "
         "(deterministic data) / 4.37 (multimodal) vs 2.48 / 2.63 for a same-covariance "
-        "Gaussian (+2.06 [+0.80, +3.31] paired); Q gap 0.18 / 0.17 std vs 0.12 / 0.11 for "
+        "Gaussian (+2.06 [+0.80, +3.31] paired); Q gap 0.13 / 0.27 std vs 0.12 / 0.12 for "
         "shuffled labels (level).",
         ("python -m minipusht clusters --seeds 0 1 2 --out minipusht/results",),
         "**partly**: two clusters, not one; Q does not separate them",
@@ -148,7 +150,7 @@ CLAIMS = [
         "A1", "off-manifold norm: flow 0.032 < MIP 0.043 < regression 0.058",
         "100 demo states x 8 perturbations, k = 4 nearest training chunks, 3 seeds, P1 "
         "policies: MIP 0.283, regression 0.286, RR 0.296 (both level with MIP, paired), SF 0.302 "
-        "(+0.019 [+0.002, +0.035] vs MIP), flow 0.451 (+0.168 [+0.102, +0.235]).",
+        "(+0.019 [+0.002, +0.036] vs MIP), flow 0.451 (+0.168 [+0.102, +0.235]).",
         ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",),
         "**partly**: MIP closer than SF (Tool-Hang ordering), level with regression and RR; "
         "flow furthest, not closest, yet ahead of regression in closed loop",
@@ -158,8 +160,8 @@ CLAIMS = [
     Claim(
         "A2", "validation loss does not predict success",
         "Flow has twice everyone's validation MSE and the second-best score; RR has MIP's MSE and "
-        "the worst score (0.830 vs 0.972); flow's MSE is lowest at 3 steps while its score rises "
-        "to 9.",
+        "a score far below it (0.849 vs 0.976, 100 test states); flow's MSE is lowest at 3 steps "
+        "while its score rises to 9.",
         ("python -m minipusht off_manifold --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht nfe --seeds 0 1 2 --out minipusht/results"),
         "**reproduced**", ("minipusht/results/off_manifold.csv", "minipusht/results/nfe.csv"),
@@ -179,7 +181,7 @@ CLAIMS = [
         "A4", "noise stabilises iteration: RR brittle, MIP corrects",
         "First pass perturbed by delta xi, P1's RR and MIP and a recipe TSD, 3 seeds: at "
         "delta 0.1 RR's second pass halves the error it is handed, MIP's removes 90% of it; "
-        "closed-loop score 0.74 vs 0.98 (paired +0.246 [+0.221, +0.271]).",
+        "closed-loop score on 100 test states 0.716 vs 0.978 (paired +0.261 [+0.223, +0.300]).",
         ("python -m minipusht stabilise --seeds 0 1 2 --out minipusht/results",),
         "**reproduced**: MIP and TSD better than RR at every delta",
         ("minipusht/results/stabilise.csv", "minipusht/results/stabilise_paired.csv"),
@@ -207,16 +209,17 @@ CLAIMS = [
         "P1", "Push-T state: regression ≈ flow ≈ MIP (appendix table, score, best checkpoint / "
         "average of the last 5: 0.92-0.95 / 0.83-0.89, 0.91-0.98 / 0.89-0.95, 0.94-0.97 / "
         "0.92-0.95)",
-        "U-Net recipe, 10k steps (minutes per policy: `python -m minipusht.bench --roofline`), "
-        "3 seeds x 100 episodes on the validation states (the held-out rerun is pending), "
-        "score: MIP 0.972, flow 0.963, regression 0.899, SF 0.890, RR 0.830; flow and MIP "
-        "better than regression, paired. At 20k steps: regression 0.954, flow 0.984, flow "
-        "+0.031 [+0.022, +0.039].",
+        "U-Net recipe, 10k steps, 3 seeds x 200 episodes on held-out test states, score: MIP "
+        "0.964, flow 0.953, SF 0.868, regression 0.842, RR 0.825; flow +0.110 [+0.056, +0.165] "
+        "and MIP +0.121 [+0.075, +0.167] better than regression, paired (on the validation "
+        "states the recipe was chosen on regression scored 0.899: it loses most off them). At "
+        "20k steps: regression 0.943, flow 0.989, flow +0.046 [+0.004, +0.088].",
         ("python -m minipusht p1 --jobs 2 --ship --out minipusht/results",
          "python -m minipusht p1 --steps 20000 --objectives regression flow --jobs 2 --ship "
          "--out minipusht/results/p1_20k"),
-        "**partly**: all three at the paper's scores; flow and MIP above regression, where the "
-        "paper has them level (the gap halves with 2x training, and stays)",
+        "**partly**: flow and MIP at the paper's scores, regression at its average range (at its "
+        "best range with 2x training); flow and MIP above regression, where the paper has them "
+        "level (the gap shrinks to +0.046 with 2x training, and stays)",
         ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv",
          "minipusht/results/p1_20k/p1_paired.csv"),
         f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
@@ -269,9 +272,9 @@ CLAIMS = [
     ),
     Claim(
         "D1", "deterministic policies are as diverse as stochastic flow",
-        "Route around the T from 100 shared states, multimodal data, 3 seeds: entropy expert "
-        "1.50 bits, regression 1.55, MIP 1.51, flow z = 0 1.50, flow z ~ N 1.49 (all level "
-        "with sampled flow, paired).",
+        "Route around the T from 100 shared test states, multimodal data, 3 seeds: entropy "
+        "expert 1.49 bits, regression 1.51, MIP 1.48, flow z = 0 1.48, flow z ~ N 1.48 (all "
+        "level with sampled flow, paired).",
         ("python -m minipusht diversity --seeds 0 1 2 --out minipusht/results",),
         "**reproduced**",
         ("minipusht/results/diversity.csv",), f"{PUSHT}#d1-behaviour-diversity-diversity",

@@ -55,7 +55,7 @@ DEFAULT_NFE = 2
 VALID_NFE = AtLeast(1)
 NOISE_MODES = ("gaussian", "zero")
 DEFAULT_NOISE = "gaussian"
-TRAIN_PASSES = 2  # network passes per training step (toyexp.objectives)
+TRAIN_PASSES = 2  # network passes per training step (toyexp.gcp.objectives)
 OBS_EXTRA = _flowmap.OBS_EXTRA
 TIME_SLOT = "t"
 

@@ -18,7 +18,7 @@ Any shared-protocol network built for ``obs_dim + OBS_EXTRA`` observation column
 (``OBS_EXTRA = 1``; e.g. ``ConditionalMLP(obs_dim + 1, act_shape)``); at t = s it is a flow
 velocity network with one extra input held at 0. Callers of ``loss`` and ``sample`` pass the
 plain observation; only the network's construction changes, and every parameter stays in the
-caller's network (``toyexp.train.fit`` optimises it as any other). The slot holds the time that
+caller's network (``toyexp.gcp.train.fit`` optimises it as any other). The slot holds the time that
 an objective's Jacobian-vector product keeps fixed (LMD differentiates in t, MeanFlow in s), so
 the derivative passes through the raw gap column and not through ``ConditionalMLP``'s sinusoidal
 time features, whose frequencies reach 128 cycles per unit time. With the derivative through
@@ -75,5 +75,5 @@ def require_teacher(name: str, teacher) -> None:
     if teacher is None:
         raise ValueError(
             f"{name} distils a trained flow: pass teacher=<flow network net(obs, x, t)>, e.g. "
-            f"trained by toyexp.train.fit('flow', ...) and frozen with .requires_grad_(False)"
+            f"trained by toyexp.gcp.train.fit('flow', ...) and frozen with .requires_grad_(False)"
         )

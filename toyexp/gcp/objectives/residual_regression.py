@@ -47,7 +47,7 @@ DEFAULT_NFE = 2
 VALID_NFE = (1, 2)
 NOISE_MODES = ("zero",)
 DEFAULT_NOISE = "zero"
-TRAIN_PASSES = 2  # network passes per training step (toyexp.objectives)
+TRAIN_PASSES = 2  # network passes per training step (toyexp.gcp.objectives)
 VARIANTS = ("main", "appendix")
 
 

@@ -14,7 +14,7 @@ Required:
   ``"gaussian"``) and the default one of them.
 - ``loss(net, obs, act, *, generator=None, norm="l2", **hparams) -> (B,)``: the per-sample
   losses (``_common.error`` sums the error over every action dimension); the trainer averages
-  them (``toyexp.train.fit``: over the batch; ``fit_seeds``: per seed). Every random draw takes
+  them (``toyexp.gcp.train.fit``: over the batch; ``fit_seeds``: per seed). Every random draw takes
   ``generator``.
 - ``sample(net, obs, act_shape, *, nfe=None, noise=None, generator=None, **hparams)
   -> (B, *act_shape)``.
@@ -39,13 +39,13 @@ pass's output before anything uses it (the perturbed-first-pass study, claim A4)
 Hyper-parameters are keyword arguments with the paper's defaults (``t_star=0.9``; ``obs_noise``
 defaults to 1 - t_star; ``variant=`` where the paper gives two versions).
 
-    from toyexp import objectives
+    from toyexp.gcp import objectives
     mip = objectives.get("mip")
 
 ``OBJECTIVES`` holds the paper's ten. Any other name is looked up as a module: ``get("ctm")``
-imports ``toyexp.objectives.ctm``, ``get("mylab.my_objective")`` that dotted path, and registers
+imports ``toyexp.gcp.objectives.ctm``, ``get("mylab.my_objective")`` that dotted path, and registers
 it in ``LOADED`` once it passes the checks above. So one new file in this folder (copy one,
-change ``NAME`` to its file name) is an objective that ``toyexp.train.fit``, ``python -m toyexp
+change ``NAME`` to its file name) is an objective that ``toyexp.gcp.train.fit``, ``python -m toyexp
 --objectives`` and ``python -m minipusht train --objective`` accept by name. ``SHORTCUTS`` are
 the few-step flow-map objectives of this folder (claim S1).
 """
@@ -102,7 +102,7 @@ def names() -> list[str]:
 
 
 def _load(name: str) -> ModuleType:
-    """Import ``toyexp.objectives.<name>`` (or the dotted path ``name``) and check it."""
+    """Import ``toyexp.gcp.objectives.<name>`` (or the dotted path ``name``) and check it."""
     path = name if "." in name else f"{__name__}.{name}"
     try:
         module = importlib.import_module(path)
@@ -165,7 +165,7 @@ def declared(module: ModuleType, name: str):
 def get(name: str | ModuleType) -> ModuleType:
     """The objective module called ``name`` (a module is returned as is).
 
-    Unknown names are imported as ``toyexp.objectives.<name>`` or as a dotted module path and
+    Unknown names are imported as ``toyexp.gcp.objectives.<name>`` or as a dotted module path and
     kept in ``LOADED``; ``ValueError`` naming the valid choices if there is no such module.
     """
     if isinstance(name, ModuleType):

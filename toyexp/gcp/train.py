@@ -4,21 +4,23 @@
     history = fit("mip", net, (obs, act), config, seed=0)
 
 Adam on the batch mean of ``objective.loss``, the per-sample losses ``(B,)``; minibatches are
-drawn by shuffling the data once per epoch. ``seed`` drives the batch order and every noise draw
-of the objective (through one ``torch.Generator``), so the same seed, data and initial network
-give the same loss history. Network initialisation is the caller's (seed it with
-``torch.manual_seed`` before building the network).
+drawn by shuffling the data once per epoch. This module says what is trained (the config, the
+data, the losses, one network or a stack of seeds); the step loop they share (optimiser,
+learning-rate schedule, EMA, clipping, callbacks) is ``toyexp.gcp.loop``. ``seed`` drives the
+batch order and every noise draw of the objective (through one ``torch.Generator``), so the same
+seed, data and initial network give the same loss history. Network initialisation is the
+caller's (seed it with ``torch.manual_seed`` before building the network).
 
-``OptimConfig`` holds every optimisation option, one field each, with its help, type and
-choices in the field's metadata: the command lines build their flags from it
-(``toyexp.cli.add_dataclass_options``) and ``minipusht``'s ``TrainConfig`` extends it, so a new
-option is one field here. Options for longer runs (all off by default): a learning-rate warm-up
-and decay, decoupled weight decay (AdamW's), gradient-norm clipping, an exponential moving
-average (EMA) of the weights with an optional warm-up, and a ``callback`` that sees the weights
-being trained (the averaged ones under EMA) every ``callback_every`` steps, for learning curves.
+``OptimConfig`` holds every optimisation option, one field each, with its help, type and choices in
+the field's metadata: the command lines build their flags from it
+(``toyexp.plumbing.cli.add_dataclass_options``) and ``minipusht``'s ``TrainConfig`` extends it, so a
+new option is one field here. Options for longer runs (all off by default): a learning-rate warm-up
+and decay, decoupled weight decay (AdamW's), gradient-norm clipping, an exponential moving average
+(EMA) of the weights with an optional warm-up, and a ``callback`` that sees the weights being
+trained (the averaged ones under EMA) every ``callback_every`` steps, for learning curves.
 
 ``fit_seeds`` trains K networks of one shape, one per seed, as one batched model
-(``toyexp.batched``). ``fit`` trains a network that stacks (``batched.can_stack``: the toy
+(``toyexp.gcp.batched``). ``fit`` trains a network that stacks (``batched.can_stack``: the toy
 ``ConditionalMLP``) through the same batched path with K = 1, so that a network trained alone
 and in a batch of seeds is bit for bit the same for the same seed on the same machine
 (``tests/test_batched.py``); a network that does not stack (the U-Net, dropout) trains as is.
@@ -26,7 +28,7 @@ and in a batch of seeds is bit for bit the same for the same seed on the same ma
 
 Loss conventions: ``loss_reduction="sum"`` (the default) keeps each objective's loss as its file
 defines it, the error summed over every action dimension, a chunk ``(H, A)`` counting ``H * A``
-(``toyexp.objectives._common.error``), as in the paper's equations. ``"horizon_mean"`` is the
+(``toyexp.gcp.objectives._common.error``), as in the paper's equations. ``"horizon_mean"`` is the
 authors' public code's: summed over the last axis (the action's own dimensions) and averaged
 over the others, i.e. the summed loss divided by ``H``; flat actions are unchanged.
 ``loss_scale`` multiplies the loss before the backward pass (their config's ``loss_scale``). Both
@@ -41,16 +43,14 @@ CPUs with bfloat16 dot-product instructions (``python -m minipusht.bench`` print
 the trained network is then used in float32.
 """
 
-import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
 
 import torch
-from tqdm.auto import tqdm
 
-from . import batched, objectives
+from . import batched, loop, objectives
 
 LR_SCHEDULES = ("constant", "cosine", "linear")
 PRECISIONS = ("fp32", "bf16")
@@ -158,31 +158,6 @@ def reduction_divisor(act: torch.Tensor, loss_reduction: str) -> int:
     return math.prod(act.shape[1:-1]) if loss_reduction == "horizon_mean" else 1
 
 
-def lr_factor(step: int, steps: int, schedule: str, warmup: float, final: float) -> float:
-    """Multiplier of the peak learning rate at ``step`` (0-based) of ``steps``.
-
-    A linear warm-up from ~0 over the first ``warmup`` fraction of the steps, then ``schedule``:
-    ``"constant"`` stays at 1, ``"cosine"`` and ``"linear"`` decay towards ``final``, reached
-    after the last step (without warm-up and with ``final = 0`` the cosine is PyTorch's
-    ``CosineAnnealingLR(T_max=steps)``).
-    """
-    n_warm = int(round(warmup * steps))
-    if step < n_warm:
-        return (step + 1) / n_warm
-    if schedule == "constant":
-        return 1.0
-    progress = (step - n_warm) / max(steps - n_warm, 1)
-    shape = 0.5 * (1 + math.cos(math.pi * progress)) if schedule == "cosine" else 1 - progress
-    return final + (1 - final) * shape
-
-
-def ema_decay(step: int, ema: float, warmup: bool) -> float:
-    """The EMA decay at ``step`` (0-based): ``ema``, or with warm-up
-    ``min(ema, (1 + n) / (10 + n))`` at the n-th update, so that early averages do not remember
-    the random initialisation."""
-    return min(ema, (1 + step) / (10 + step)) if warmup else ema
-
-
 def fit(
     objective: str | ModuleType,
     net: torch.nn.Module,
@@ -198,7 +173,7 @@ def fit(
     """Train ``net`` in place on ``data = (obs (N, obs_dim), act (N, *act_shape))``.
 
     Args:
-        objective: an objective module or its registry name (see ``toyexp.objectives``).
+        objective: an objective module or its registry name (see ``toyexp.gcp.objectives``).
         config: the optimisation (steps, batch size, learning rate, ...; ``OptimConfig``).
         seed: seeds the batch order and all noise draws.
         callback: ``callback(step, net)`` after ``step`` steps (every ``callback_every``, and
@@ -222,7 +197,7 @@ def fit(
     obs, act = data
     _check(obs, act)
     generator = torch.Generator(device=obs.device).manual_seed(seed)
-    batches = _Batches(obs.shape[0], config.batch_size, generator, obs.device)
+    batches = loop.Batches(obs.shape[0], config.batch_size, generator, obs.device)
     divisor = reduction_divisor(act, config.loss_reduction)
 
     def batch():
@@ -240,8 +215,8 @@ def fit(
     def snapshot(model):
         return model
 
-    (history,) = _loop(module, net, batch, losses, clip, config, snapshot, callback,
-                       callback_every, progress)  # fmt: skip
+    (history,) = loop.run(module.NAME, net, batch, losses, clip, config, snapshot, callback,
+                          callback_every, progress)  # fmt: skip
     return history
 
 
@@ -278,7 +253,7 @@ def fit_seeds(
     """``fit`` of ``nets[k]`` on ``data[k] = (obs, act)`` from ``seeds[k]``, for every k at once.
 
     The K networks share one architecture that stacks (``batched.can_stack``; each initialised
-    by the caller, as for ``fit``) and are trained as one batched model (``toyexp.batched``):
+    by the caller, as for ``fit``) and are trained as one batched model (``toyexp.gcp.batched``):
     every draw of seed k from its own generator, its loss the mean of its own rows' per-sample
     losses, so each network ends bit for bit where ``fit`` takes it. A hyper-parameter given as
     a list of K networks (``teacher=[...]``, one per seed) is stacked likewise. The datasets may
@@ -308,7 +283,7 @@ def _fit_stacked(module, nets, data, config, seeds, progress, callback, callback
     generators = [torch.Generator(device=device).manual_seed(s) for s in seeds]
     placeholder = torch.Generator(device=device)
     b = min(config.batch_size, obs[0].shape[0])
-    batches = [_Batches(obs[0].shape[0], config.batch_size, g, device) for g in generators]
+    batches = [loop.Batches(obs[0].shape[0], config.batch_size, g, device) for g in generators]
     model = batched.stack_networks(nets)
     hparams = {name: batched.stack_networks(list(v)).requires_grad_(False) if _networks(v) else v
                for name, v in hparams.items()}  # fmt: skip
@@ -330,8 +305,8 @@ def _fit_stacked(module, nets, data, config, seeds, progress, callback, callback
         batched.unstack_into(stacked, nets)
         return nets[0].eval()
 
-    histories = _loop(module, model, batch, losses, clip, config, snapshot, callback,
-                      callback_every, progress)  # fmt: skip
+    histories = loop.run(module.NAME, model, batch, losses, clip, config, snapshot, callback,
+                         callback_every, progress)  # fmt: skip
     batched.unstack_into(model, nets)
     for net in nets:
         net.eval()
@@ -358,82 +333,3 @@ def _check(obs, act) -> None:
             f"need obs (N, obs_dim) and act (N, ...) with equal N, "
             f"got {tuple(obs.shape)} and {tuple(act.shape)}"
         )
-
-
-class _Batches:
-    """Minibatch indices of one seed: the data shuffled once per epoch by its generator."""
-
-    def __init__(self, n: int, batch_size: int, generator: torch.Generator, device) -> None:
-        self.n, self.size = n, min(batch_size, n)
-        self.generator, self.device = generator, device
-        self.order, self.cursor = torch.randperm(n, generator=generator, device=device), 0
-
-    def next(self) -> torch.Tensor:
-        if self.cursor + self.size > self.n:
-            self.order = torch.randperm(self.n, generator=self.generator, device=self.device)
-            self.cursor = 0
-        idx = self.order[self.cursor : self.cursor + self.size]
-        self.cursor += self.size
-        return idx
-
-
-def _loop(
-    module, model, batch, losses, clip, config: OptimConfig, snapshot, callback, callback_every,
-    progress,
-) -> list[list[float]]:  # fmt: skip
-    """The loop ``fit`` and ``fit_seeds`` share: ``batch()`` -> minibatch, ``losses(obs, act)``
-    -> the per-seed losses ``(K,)`` (their sum, times ``loss_scale``, is minimised),
-    ``clip(max_norm)``, ``snapshot(model)`` -> the network ``callback`` sees; returns the K loss
-    histories and leaves the (averaged, under EMA) weights in ``model``."""
-    c = config
-    device = next(model.parameters()).device
-    autocast = torch.autocast(device.type, torch.bfloat16, enabled=c.precision == "bf16")
-    # foreach: one kernel per operation over all parameters, elementwise, so a seed's update
-    # does not depend on how many seeds share the stacked tensors (tests/test_batched.py).
-    impl = {"foreach": True}
-    if c.weight_decay:
-        optimizer = torch.optim.AdamW(model.parameters(), lr=c.lr, weight_decay=c.weight_decay,
-                                      **impl)  # fmt: skip
-    else:
-        optimizer = torch.optim.Adam(model.parameters(), lr=c.lr, **impl)
-    schedule = None
-    if c.lr_schedule != "constant" or c.warmup > 0:
-        schedule = torch.optim.lr_scheduler.LambdaLR(
-            optimizer, lambda s: lr_factor(s, c.steps, c.lr_schedule, c.warmup, c.lr_final)
-        )
-    averaged = copy.deepcopy(model).requires_grad_(False) if c.ema is not None else None
-    if averaged is not None:
-        avg_params, params = list(averaged.parameters()), list(model.parameters())
-    histories: list[list[float]] = []
-    model.train()
-    bar = tqdm(range(c.steps), desc=f"fit {module.NAME}", disable=not progress, leave=False)
-    for step in bar:
-        obs_b, act_b = batch()
-        with autocast:
-            loss = losses(obs_b, act_b)
-        optimizer.zero_grad(set_to_none=True)
-        (loss.sum() if c.loss_scale == 1.0 else loss.sum() * c.loss_scale).backward()
-        if c.grad_clip is not None:
-            clip(c.grad_clip)
-        optimizer.step()
-        if schedule is not None:
-            schedule.step()
-        if averaged is not None:
-            decay = ema_decay(step, c.ema, c.ema_warmup)
-            with torch.no_grad():
-                torch._foreach_lerp_(avg_params, params, 1 - decay)  # avg += (1-decay)(p-avg)
-        histories.append(loss.tolist())
-        if progress and (step % 50 == 0 or step == c.steps - 1):
-            recent = [sum(h) / len(h) for h in histories[-50:]]
-            bar.set_postfix(loss=f"{sum(recent) / len(recent):.4f}")
-        if callback is not None and (
-            step == c.steps - 1 or (callback_every and (step + 1) % callback_every == 0)
-        ):
-            current = averaged if averaged is not None else model
-            current.eval()
-            callback(step + 1, snapshot(current))
-            model.train()
-    if averaged is not None:
-        model.load_state_dict(averaged.state_dict())
-    model.eval()
-    return [list(seed) for seed in zip(*histories, strict=True)]

@@ -18,7 +18,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from toyexp import files, sweep
+from toyexp.plumbing import files, sweep
 
 
 def count(low: int) -> Callable[[str], int]:
@@ -83,7 +83,7 @@ def _flag_type(f: dataclasses.Field) -> Callable[[str], Any]:
 
 def add_dataclass_options(parser: argparse.ArgumentParser, cls) -> None:
     """One ``--field-name`` per field of the dataclass ``cls``, its type, choices and help from
-    the field's metadata (``toyexp.train.option``), default None (not given), so that a
+    the field's metadata (``toyexp.gcp.train.option``), default None (not given), so that a
     preset or the dataclass's own default applies: ``dataclass_values`` reads them back."""
     for f in dataclasses.fields(cls):
         meta = f.metadata

@@ -16,7 +16,7 @@ cost far less than K runs, and each seed's run stays the one ``fit`` would have 
   the batch dimension. Seed k's rows get the numbers its own ``fit`` would draw, in the same
   order, since each generator sees only its own seed's draws.
 - the objective's ``loss`` returns per-sample losses ``(K * B,)`` (its contract,
-  ``toyexp.objectives``); ``train.fit_seeds`` views them as ``(K, B)`` and takes each seed's
+  ``toyexp.gcp.objectives``); ``train.fit_seeds`` views them as ``(K, B)`` and takes each seed's
   mean, so the loss is the vector of the K seeds' losses and its sum's gradient is each seed's.
 
 Adam, AdamW (``foreach``), the EMA and the learning-rate schedule are elementwise, and each

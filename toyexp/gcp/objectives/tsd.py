@@ -58,7 +58,7 @@ DEFAULT_NFE = 2
 VALID_NFE = (1, 2)
 NOISE_MODES = ("gaussian", "zero")
 DEFAULT_NOISE = "gaussian"
-TRAIN_PASSES = 2  # network passes per training step (toyexp.objectives)
+TRAIN_PASSES = 2  # network passes per training step (toyexp.gcp.objectives)
 VARIANTS = ("main", "appendix")
 
 

@@ -10,7 +10,7 @@ X_{s,s}(x) = x. LMD fits a map to a *trained* flow's velocity b (the teacher) by
 
 d/dt X and X come out of one ``torch.func.jvp`` of t -> X_{s,t}(I_s) along 1. The gradient
 flows through both, through the teacher's input too (its weights stay fixed): pass a frozen
-flow network, ``teacher.requires_grad_(False)``, as ``teacher=`` (``toyexp.train.fit`` forwards
+flow network, ``teacher.requires_grad_(False)``, as ``teacher=`` (``toyexp.gcp.train.fit`` forwards
 it to ``loss``; ``sample`` needs no teacher). Training time is the flow's plus the map's; the
 JVP and the backward pass through it make a step about 6 times flow's (on the toy tasks the
 total is 4.2-4.7 times MIP's, ``toyexp/results/README.md``). At t = s
@@ -44,7 +44,7 @@ DEFAULT_NFE = 2
 VALID_NFE = AtLeast(1)
 NOISE_MODES = ("gaussian", "zero")
 DEFAULT_NOISE = "gaussian"
-TRAIN_PASSES = 2  # network passes per training step (toyexp.objectives)
+TRAIN_PASSES = 2  # network passes per training step (toyexp.gcp.objectives)
 OBS_EXTRA = _flowmap.OBS_EXTRA
 TEACHER = "flow"
 

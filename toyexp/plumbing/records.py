@@ -17,9 +17,9 @@ import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
-from toyexp import files
+from toyexp.plumbing import files
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def write_csv(path: Path, rows: list[dict], float_format: str | None = None) -> None:
@@ -147,6 +147,26 @@ def machine() -> dict[str, str | int]:
         "numpy": str(numpy.__version__),
         "pymunk": pymunk,
     }
+
+
+# The fields of ``machine()`` that change a float result: the CPU and the kernel path torch takes
+# on it, the thread count (how reductions split) and the numeric libraries' versions (python's
+# own version changes no float here).
+NUMERIC_FIELDS = ("cpu", "cpu_capability", "torch_threads", "torch", "numpy", "pymunk")
+
+
+def read_machine(path: Path) -> dict[str, str] | None:
+    """The ``machine()`` record of the run record ``path`` (``write_run_txt``), values as
+    strings; None when the file does not exist or records no machine (runs written before
+    ``run.txt`` carried one): that machine is unknown."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    keys = set(machine())
+    lines = path.read_text().splitlines()[1:]  # the first is the command line: "python -m ..."
+    found = dict(line.split(" ", 1) for line in lines
+                 if " " in line and line.split(" ", 1)[0] in keys)  # fmt: skip
+    return found if all(k in found for k in NUMERIC_FIELDS) else None
 
 
 def write_run_txt(out_dir: Path, argv: list[str], *lines: str, name: str = "run.txt") -> Path:

@@ -6,7 +6,7 @@ Conventions (all objectives):
   ``t`` of shape ``(B,)``.
 - L2 = squared error summed over every action dimension (a chunk counts as H*A dimensions),
   L1 = absolute error summed likewise; ``loss`` returns these per-sample losses ``(B,)`` and the
-  trainer averages them over the batch (``toyexp.train.fit``; ``fit_seeds`` per seed).
+  trainer averages them over the batch (``toyexp.gcp.train.fit``; ``fit_seeds`` per seed).
 - Every random draw takes the caller's ``torch.Generator``: same generator state, same numbers.
 
 The authors' public code (``shared/reference/authors-mip``, ``mip/losses.py``) reduces otherwise;
@@ -19,7 +19,7 @@ checks it on recorded runs of their code:
   ``optimization_default.yaml``) before ``agent.py`` clips the gradient norm at
   ``grad_clip_norm`` = 10, so the clip acts at a gradient norm of 10 / loss_scale of the unscaled
   loss (0.1 or 100): the scale changes what clipping does (AdamW alone ignores it, up to eps).
-Training can take their convention instead of ours: ``toyexp.train.OptimConfig(...,
+Training can take their convention instead of ours: ``toyexp.gcp.train.OptimConfig(...,
 loss_reduction="horizon_mean", loss_scale=...)``, as ``python -m minipusht train --preset paper``
 does.
 """

@@ -8,8 +8,8 @@ user who outgrows one machine hands every sweep another executor once, without t
 code::
 
     from dask.distributed import Client
-    import toyexp.sweep
-    toyexp.sweep.use(Client("scheduler:8786").get_executor())
+    import toyexp.plumbing.sweep
+    toyexp.plumbing.sweep.use(Client("scheduler:8786").get_executor())
     from minipusht.policies import zoo
     zoo.prepare(entries)            # now trained on the cluster's workers
 
@@ -20,9 +20,9 @@ process and stop its own workers at once (SIGTERM, then SIGKILL after ``GRACE`` 
 worker ignores SIGINT (the terminal sends Ctrl-C to every process of the group: only this one
 answers) and, told to stop, deletes the temporary file it was writing (``files.atomic``) and
 exits. Results already done stay done: the commands that cache their work (the zoo, P1) resume
-where they stopped. ``toyexp.cli.guard`` turns ``Interrupted`` into one line and exit 130/143.
+where they stopped. ``cli.guard`` turns ``Interrupted`` into one line and exit 130/143.
 
-``toyexp.cluster`` connects to a dask scheduler (``--scheduler``) and runs the sweeps whose
+``cluster`` connects to a dask scheduler (``--scheduler``) and runs the sweeps whose
 results are files (the zoo's checkpoints) so that those files come back to the caller.
 """
 
@@ -40,7 +40,7 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_complet
 from dataclasses import dataclass, field
 from typing import Any
 
-from toyexp import files
+from toyexp.plumbing import files
 
 _EXECUTOR: Executor | None = None  # set by ``use``: every sweep then runs there
 _DONE: set[str] = set()  # the tokens of the runs whose setup this process has run
@@ -146,7 +146,7 @@ def use(executor: Executor | None) -> None:
 
 def current() -> Executor | None:
     """The executor set by ``use`` (None: sweeps run here or in a local pool); on any other,
-    tasks may run on machines that do not share this one's disk (``toyexp.cluster``)."""
+    tasks may run on machines that do not share this one's disk (``toyexp.plumbing.cluster``)."""
     return _EXECUTOR
 
 
