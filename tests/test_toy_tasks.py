@@ -336,6 +336,18 @@ def test_bad_argument_exit_code_through_the_module_entry_point():
     assert done.returncode == 2 and "valid: regression, flow" in done.stderr
 
 
+def test_the_module_entry_point_trains_in_two_worker_processes(tmp_path):
+    """``python -m toyexp`` with two jobs sends each group to a spawned worker, which imports
+    the function it runs by module name: one defined in the package's ``__main__`` (which a
+    worker cannot import) breaks the process pool. Two seeds trained alone make two groups."""
+    argv = ["--task", "sin_inverse", "--objectives", "regression", "--seeds", "0", "1"]
+    argv += ["--steps", "3", "--sequential", "--jobs", "2", "--quiet", "--out", str(tmp_path)]
+    done = subprocess.run([sys.executable, "-m", "toyexp", *argv], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "sin_inverse-paper_runs.csv").is_file()
+
+
 @pytest.mark.parametrize("name", list(tasks.TASKS))
 def test_every_task_declares_every_name_of_the_spec(name):
     """The interface ``toyexp/tasks/__init__.py`` lists, ``compare`` included (None where a

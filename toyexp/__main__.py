@@ -34,7 +34,7 @@ from .runner import (
     make_jobs,
     network_groups,
     parse_spec,
-    run_group_portable,
+    run_indexed_group,
     task_configs,
     warm_up,
 )
@@ -196,9 +196,10 @@ def execute(
     setup = functools.partial(warm_up, jobs) if timed else None
     alone = timed or sequential
     groups = network_groups(jobs, batch_seeds=not alone)
-    run = functools.partial(_indexed, run_group_portable)
     done = {}
-    for index, group in sweep.run(run, enumerate(groups), workers, ordered=False, setup=setup):
+    for index, group in sweep.run(
+        run_indexed_group, enumerate(groups), workers, ordered=False, setup=setup
+    ):
         done[index] = [_received(result) for result in group]
         bar.update(len(group))
     bar.close()
@@ -213,12 +214,6 @@ def _received(result: dict) -> dict:
     preds = {label: {k: None if v is None else torch.from_numpy(v) for k, v in p.items()}
              for label, p in result["preds"].items()}  # fmt: skip
     return result | {"preds": preds}
-
-
-def _indexed(run, item):
-    """``(index, run(group))`` for the item ``(index, group)`` (a worker of ``execute``)."""
-    index, group = item
-    return index, run(group)
 
 
 def cli_jobs(args: argparse.Namespace) -> list:

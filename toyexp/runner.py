@@ -387,3 +387,10 @@ def run_group_portable(group: tuple[Job, ...]) -> list[dict]:
             for label, p in result["preds"].items()
         }
     return results
+
+
+def run_indexed_group(item: tuple[int, tuple[Job, ...]]) -> tuple[int, list[dict]]:
+    """``(index, run_group_portable(group))`` for the item ``(index, group)``: a worker's unit
+    when results may come back in any order (a module function for the reason above)."""
+    index, group = item
+    return index, run_group_portable(group)
