@@ -8,7 +8,16 @@ import torch
 from minipusht.policies import zoo
 from toyexp.plumbing import records
 
-MACHINE_FIELDS = ("cpu", "cpu_capability", "torch_threads", "python", "torch", "numpy", "pymunk")
+MACHINE_FIELDS = (
+    "cpu",
+    "cpu_capability",
+    "kernel_isa",
+    "torch_threads",
+    "python",
+    "torch",
+    "numpy",
+    "pymunk",
+)
 
 
 def test_run_txt_records_the_machine(tmp_path):
@@ -74,3 +83,30 @@ def test_a_lone_missing_policy_trains_on_one_thread_like_the_workers(monkeypatch
         assert seen == [1] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(1)
+
+
+def test_kernel_isa_names_each_library_until_all_three_are_capped(monkeypatch):
+    """On an AVX-512 CPU, capping torch's own kernels alone leaves oneDNN and MKL on their
+    AVX-512 paths (the committed P1 re-evaluation then differs from an AVX2 machine's in 70 of
+    155 numbers); only the three caps of ``AVX2_KERNELS`` together make the record say AVX2."""
+    monkeypatch.setattr(records, "native_isa", lambda: "AVX512")
+    for variable in records.AVX2_KERNELS:
+        monkeypatch.delenv(variable, raising=False)
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX2")  # ATen capped
+    assert records.kernel_isa() == "torch AVX2, oneDNN AVX512, MKL AVX512"
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")
+    assert records.kernel_isa() == "torch AVX2, oneDNN AVX2, MKL AVX512"
+    monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX2")
+    assert records.kernel_isa() == "AVX2"
+    # a cap above what the CPU has changes nothing
+    monkeypatch.setattr(records, "native_isa", lambda: "AVX2")
+    monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX512")
+    assert records.kernel_isa() == "AVX2"
+
+
+def test_a_record_written_before_kernel_isa_reads_its_capability_as_its_kernels(tmp_path):
+    path = records.write_run_txt(tmp_path, ["python", "-m", "x"])
+    old = [line for line in path.read_text().splitlines() if not line.startswith("kernel_isa")]
+    path.write_text("\n".join(old) + "\n")
+    read = records.read_machine(path)
+    assert read["kernel_isa"] == read["cpu_capability"]

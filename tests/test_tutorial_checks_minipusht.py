@@ -8,8 +8,6 @@ import pytest
 
 from minipusht import data
 from minipusht.policies.chunk import TrainConfig, make_samples
-from minipusht.policies.probe import off_manifold_norm
-from minipusht.studies.lipschitz import finite_difference_constant
 from tutorial.checks import QUICK_ENV
 from tutorial.checks import minipusht as checks
 
@@ -22,20 +20,6 @@ def chunk_samples(states, actions, n_obs, horizon):
     past = np.clip(t[:, None] + np.arange(1 - n_obs, 1)[None, :], 0, steps - 1)
     future = np.clip(t[:, None] + np.arange(horizon)[None, :], 0, steps - 1)
     return states[past], actions[future]
-
-
-def own_off_manifold_norm(pred, neighbours):
-    out = []
-    for a, nb in zip(pred, neighbours, strict=True):
-        coef = np.linalg.lstsq(nb.T, a, rcond=None)[0]
-        out.append(np.linalg.norm(a - nb.T @ coef))
-    return np.array(out)
-
-
-def lipschitz_by_observation(a_nominal, a_pert, o_nominal, o_pert):
-    d_act = np.linalg.norm(a_pert - a_nominal[:, None], axis=-1)
-    d_obs = np.linalg.norm(o_pert - o_nominal[:, None], axis=-1)
-    return float((d_act / d_obs).max(axis=1).mean())
 
 
 def test_chunk_samples_check():
@@ -54,35 +38,6 @@ def test_chunk_samples_check():
 
     with pytest.raises(AssertionError, match="uses the library"):
         checks.check_chunk_samples(delegated)
-
-
-def test_off_manifold_norm_check():
-    checks.check_off_manifold_norm(own_off_manifold_norm)
-    with pytest.raises(AssertionError, match="not nothing"):
-        checks.check_off_manifold_norm(lambda pred, nb: np.linalg.norm(pred, axis=1))
-    with pytest.raises(AssertionError, match="uses the library"):
-        checks.check_off_manifold_norm(off_manifold_norm)
-
-    def imports_it(pred, nb):  # the import statement inside the answer is seen in its bytecode
-        from minipusht.policies import probe
-
-        return getattr(probe, "off_manifold" + "_norm")(pred, nb)
-
-    with pytest.raises(AssertionError, match="imports probe from minipusht.policies"):
-        checks.check_off_manifold_norm(imports_it)
-
-
-def test_finite_difference_constant_check():
-    checks.check_finite_difference_constant(lipschitz_by_observation)
-
-    def mean_not_max(a, a_pert, o, o_pert):
-        d = np.linalg.norm(a_pert - a[:, None], axis=-1)
-        return float((d / np.linalg.norm(o_pert - o[:, None], axis=-1)).mean())
-
-    with pytest.raises(AssertionError, match="max over perturbations"):
-        checks.check_finite_difference_constant(mean_not_max)
-    with pytest.raises(AssertionError, match="uses the library"):
-        checks.check_finite_difference_constant(finite_difference_constant)
 
 
 def _reference_rollout(policy, env, reset_seed, n_action, clip=True):

@@ -11,8 +11,6 @@ from test_tutorial_checks_core import mip_loss, mip_sample, pi, sq
 from test_tutorial_checks_minipusht import (
     _reference_rollout,
     chunk_samples,
-    lipschitz_by_observation,
-    own_off_manifold_norm,
 )
 from test_tutorial_checks_theory import (
     composed_factor,
@@ -30,9 +28,7 @@ from test_tutorial_checks_theory import (
 from minipusht.policies import probe
 from minipusht.policies.chunk import TrainConfig, make_samples
 from minipusht.policies.evaluation import evaluate
-from minipusht.policies.probe import off_manifold_norm
 from minipusht.policies.probe import off_manifold_norm as residual_norm
-from minipusht.studies.lipschitz import finite_difference_constant
 from theory import lipschitz_bound as lb
 from theory import ridge_surrogate as rs
 from toyexp.gcp import objectives
@@ -121,33 +117,6 @@ def chunk_zero_padded_future(states, actions, n_obs, horizon):
 def chunk_library(states, actions, n_obs, horizon):
     config = TrainConfig(obs="state", n_obs=n_obs, horizon=horizon, action_frame="absolute")
     return make_samples([(states, actions)], config)
-
-
-def off_manifold_of_nothing(pred, neighbours):
-    return np.linalg.norm(pred, axis=1)
-
-
-def off_manifold_projection_norm(pred, neighbours):  # the norm of the part *in* the span
-    out = []
-    for a, nb in zip(pred, neighbours, strict=True):
-        out.append(np.linalg.norm(nb.T @ np.linalg.lstsq(nb.T, a, rcond=None)[0]))
-    return np.array(out)
-
-
-def off_manifold_imported(pred, neighbours):
-    from minipusht.policies import probe
-
-    return probe.off_manifold_norm(pred, neighbours)
-
-
-def constant_mean_not_max(a, a_pert, o, o_pert):
-    d = np.linalg.norm(a_pert - a[:, None], axis=-1)
-    return float((d / np.linalg.norm(o_pert - o[:, None], axis=-1)).mean())
-
-
-def constant_global_max(a, a_pert, o, o_pert):
-    d = np.linalg.norm(a_pert - a[:, None], axis=-1)
-    return float((d / np.linalg.norm(o_pert - o[:, None], axis=-1)).max())
 
 
 # --- 07: the off-manifold norm of a policy at perturbed states, from scratch -------------------
@@ -376,14 +345,6 @@ ROWS = {
         ],
         [(chunk_library, "make_samples is")],
     ),
-    mp.check_off_manifold_norm: (
-        own_off_manifold_norm,
-        [
-            (off_manifold_of_nothing, "not nothing"),
-            (off_manifold_projection_norm, "has norm 0"),
-        ],
-        [(off_manifold_norm, "uses the library"), (off_manifold_imported, "imports probe")],
-    ),
     cl.check_off_manifold: (
         own_off_manifold,
         [
@@ -402,14 +363,6 @@ ROWS = {
             (off_manifold_found_at_run_time, "calls the library .*off_manifold_norm.* at run"),
             (off_manifold_by_the_checks_reference, "imports library_norms"),
         ],
-    ),
-    mp.check_finite_difference_constant: (
-        lipschitz_by_observation,
-        [
-            (constant_mean_not_max, "max over perturbations per state"),
-            (constant_global_max, "the max is per state"),
-        ],
-        [(finite_difference_constant, "uses the library")],
     ),
     # the tiny budget (conftest.py sets TUTORIAL_QUICK=1): each answer is the triple
     # (loss, sampler, rollout)

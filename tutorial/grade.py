@@ -25,18 +25,15 @@ An instructor reads the notebook too.
 
 import argparse
 import json
-import math
-import os
 import re
 import sys
 import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tutorial.checks import LOG_ENV, QUICK_ENV, STRICT_ENV
+from tutorial.checks import LOG_ENV, STRICT_ENV
+from tutorial.execute import execute, kernel_env
 
-ROOT = Path(__file__).resolve().parents[1]
 #: an exercise is a call ``run(check_x, ...)`` (``run(module.check_x, ...)`` too)
 EXERCISE = re.compile(r"\brun\(\s*(?:\w+\.)*(check_\w+)")
 #: seconds per notebook: enough for 06, whose Push-T lab trains a policy (its text: the minutes)
@@ -96,43 +93,17 @@ def _records(log: Path) -> dict[str, tuple[str, str]]:
 
 def grade(path: str, nb, timeout: float = DEFAULT_TIMEOUT) -> Grade:
     """Execute ``nb`` (read from ``path``) in a fresh strict kernel and collect its outcomes."""
-    from nbclient import NotebookClient
-    from nbclient.exceptions import CellTimeoutError, DeadKernelError
-
     names = exercises(nb)
     result = Grade(path)
+    ran: dict[int, str] = {}  # cell index -> the error it raised ("" if none)
     with tempfile.TemporaryDirectory(prefix="tutorial-grade-") as tmp:
         log = Path(tmp) / "outcomes.jsonl"
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-        env[STRICT_ENV], env[LOG_ENV] = "1", str(log)
-        env.pop(QUICK_ENV, None)  # a grade is of the full coursework, never the tiny budget
-        deadline = time.monotonic() + timeout
-
-        def remaining(_cell) -> int:  # nbclient's per-cell timeout: what is left of the budget
-            return max(1, math.ceil(deadline - time.monotonic()))
-
-        ran: dict[int, str] = {}  # cell index -> the error it raised ("" if none)
-
-        def executed(cell, cell_index, execute_reply) -> None:
-            content = (execute_reply or {}).get("content", {})
-            ran[cell_index] = (
-                content.get("ename", "error") if content.get("status") == "error" else ""
-            )
-
-        client = NotebookClient(
-            nb, timeout_func=remaining, allow_errors=True, kernel_name="python3",
-            resources={"metadata": {"path": str(Path(path).resolve().parent)}},
-            on_cell_executed=executed,
-        )  # fmt: skip
-        why = "the notebook's execution stopped before its check cell"
-        try:
-            client.execute(env=env)
-        except CellTimeoutError:
-            why = f"the notebook did not finish within {timeout:g} s"
-        except DeadKernelError:
-            why = "the kernel died before its check cell ran"
+        env = kernel_env(**{STRICT_ENV: "1", LOG_ENV: str(log)})
+        stopped = execute(path, nb, env, timeout, on_cell=ran.__setitem__)
         records = _records(log)
+    why = stopped or "the notebook's execution stopped before its check cell"
+    if stopped == "the kernel died":
+        why = "the kernel died before its check cell ran"
     for name, index in names.items():
         if name in records:
             result.outcomes[name] = records[name]

@@ -305,8 +305,9 @@ def same_machine(committed: dict | None, here: dict | None) -> bool:
 
 
 def describe(machine: dict | None) -> str:
-    """``AMD EPYC AVX2, 1 thread`` (``unknown`` without a record)."""
+    """``AMD EPYC AVX2, 1 thread`` (``unknown`` without a record): the CPU, the kernels'
+    instruction set (``records.kernel_isa``) and the torch threads."""
     if machine is None:
         return "unknown"
     threads = int(machine["torch_threads"])
-    return f"{machine['cpu']} {machine['cpu_capability']}, {threads} thread{'s' * (threads > 1)}"
+    return f"{machine['cpu']} {machine['kernel_isa']}, {threads} thread{'s' * (threads > 1)}"

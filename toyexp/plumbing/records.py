@@ -123,10 +123,70 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+#: the environment that caps every numeric library torch calls on x86 to AVX2 kernels: torch's
+#: own (ATen), oneDNN's (convolutions) and MKL's (matmuls). On an AVX-512 CPU these three
+#: together reproduce an AVX2 machine's numbers bit for bit (measured on the committed P1
+#: re-evaluation: ATen's cap alone left 70 of its 155 numbers different).
+AVX2_KERNELS = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+}
+_ISA_ORDER = ("DEFAULT", "AVX2", "AVX512")
+
+
+def native_isa() -> str:
+    """The widest of ``DEFAULT``, ``AVX2``, ``AVX512`` that this CPU's flags offer (Linux;
+    elsewhere torch's own detection, which the ATen cap may lower)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f
+                          if line.startswith("flags")), [])  # fmt: skip
+    except OSError:
+        flags = []
+    if flags:
+        return "AVX512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "DEFAULT"
+    import torch
+
+    return str(torch.backends.cpu.get_cpu_capability()).upper()
+
+
+def kernel_isa() -> str:
+    """The instruction set the numeric kernels run with: the CPU's own, lowered by each
+    library's cap (``AVX2_KERNELS`` names them). One name when torch, oneDNN and MKL agree
+    (``AVX2`` on an AVX2 CPU, or on an AVX-512 CPU under all three caps), else each one's."""
+    import os
+
+    import torch
+
+    native = native_isa()
+    rank = _ISA_ORDER.index
+
+    def capped(cap: str | None) -> str:
+        cap = (cap or "").upper().replace("AVX512_CORE", "AVX512").replace("AVX2_VNNI", "AVX2")
+        cap = "AVX512" if cap.startswith("AVX512") else cap
+        return min(native, cap, key=rank) if cap in _ISA_ORDER else native
+
+    torch_isa = str(torch.backends.cpu.get_cpu_capability()).upper()
+    torch_isa = "AVX512" if torch_isa.startswith("AVX512") else torch_isa
+    paths = {
+        "torch": torch_isa if torch_isa in _ISA_ORDER else native,
+        "oneDNN": capped(
+            os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA")
+        ),
+        "MKL": capped(os.environ.get("MKL_ENABLE_INSTRUCTIONS")),
+    }
+    if len(set(paths.values())) == 1:
+        return paths["torch"]
+    return ", ".join(f"{lib} {isa}" for lib, isa in paths.items())
+
+
 def machine() -> dict[str, str | int]:
     """What a float result depends on besides the code and the seeds: the CPU model, the
     kernel path torch dispatches to on it (``torch.backends.cpu.get_cpu_capability()``: the
-    same seeded draw differs between ``AVX2`` and ``AVX512``), this process's torch threads
+    same seeded draw differs between ``AVX2`` and ``AVX512``), the instruction set every
+    numeric library runs with (``kernel_isa``: torch's capability can be capped alone, and
+    then oneDNN and MKL still take their AVX-512 paths), this process's torch threads
     (reductions split by thread) and the versions of python, torch, numpy and pymunk (the
     Push-T physics). Stored in every ``run.txt`` and every Push-T checkpoint."""
     from importlib import metadata
@@ -141,6 +201,7 @@ def machine() -> dict[str, str | int]:
     return {
         "cpu": cpu_model(),
         "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+        "kernel_isa": kernel_isa(),
         "torch_threads": int(torch.get_num_threads()),
         "python": platform.python_version(),
         "torch": str(torch.__version__),  # a str subclass, which weights-only loading refuses
@@ -149,10 +210,11 @@ def machine() -> dict[str, str | int]:
     }
 
 
-# The fields of ``machine()`` that change a float result: the CPU and the kernel path torch takes
-# on it, the thread count (how reductions split) and the numeric libraries' versions (python's
-# own version changes no float here).
-NUMERIC_FIELDS = ("cpu", "cpu_capability", "torch_threads", "torch", "numpy", "pymunk")
+# The fields of ``machine()`` that change a float result: the CPU, the instruction set of the
+# numeric kernels on it, the thread count (how reductions split) and the numeric libraries'
+# versions (python's own version changes no float here). A record written before ``kernel_isa``
+# existed came from an uncapped machine: its ``cpu_capability`` is its kernel path.
+NUMERIC_FIELDS = ("cpu", "kernel_isa", "torch_threads", "torch", "numpy", "pymunk")
 
 
 def read_machine(path: Path) -> dict[str, str] | None:
@@ -166,6 +228,8 @@ def read_machine(path: Path) -> dict[str, str] | None:
     lines = path.read_text().splitlines()[1:]  # the first is the command line: "python -m ..."
     found = dict(line.split(" ", 1) for line in lines
                  if " " in line and line.split(" ", 1)[0] in keys)  # fmt: skip
+    if "kernel_isa" not in found and "cpu_capability" in found:
+        found["kernel_isa"] = found["cpu_capability"]  # written before the field: uncapped
     return found if all(k in found for k in NUMERIC_FIELDS) else None
 
 

@@ -35,8 +35,6 @@ from .objectives import LAB, _as_objective
 MAKE_SAMPLES = Against(
     "minipusht.policies.chunk.make_samples", "minipusht.policies.chunk.chunk_indices"
 )
-OFF_MANIFOLD = Against("minipusht.policies.probe.off_manifold_norm")
-FINITE_DIFFERENCE = Against("minipusht.studies.lipschitz.finite_difference_constant")
 #: minipusht's closed loops (``minipusht.evaluate`` is the first)
 ROLLOUT = Against("minipusht.policies.evaluation.evaluate", "minipusht.studies.common.rollout")
 #: the lab's rollout, run with the student's sampler inside: the closed loops and, as in the
@@ -174,65 +172,6 @@ def check_rollout(student_rollout, policy) -> None:
             "first n_action actions in order"
         )
         assert success == bool(want["successes"][0]), "success = terminated (coverage > 0.95)"
-
-
-def check_off_manifold_norm(student_off_manifold_norm) -> None:
-    """``student_off_manifold_norm(pred (B, D), neighbours (B, k, D))`` -> ``(B,)``: the distance
-    ``min_c ||pred - A c||`` of each prediction from the span of its ``k`` neighbour actions."""
-    from minipusht.policies.probe import off_manifold_norm
-
-    rng = np.random.default_rng(0)
-    for b, k, d in ((4, 3, 8), (6, 1, 5), (3, 4, 32)):
-        neighbours = rng.normal(size=(b, k, d))
-        pred = rng.normal(size=(b, d))
-        got = call_without(student_off_manifold_norm, OFF_MANIFOLD, pred, neighbours,
-                           what="off_manifold_norm")  # fmt: skip
-        got = np.asarray(got, dtype=float)
-        assert got.shape == (b,), f"return one norm per prediction, shape ({b},), got {got.shape}"
-        if np.allclose(got, np.linalg.norm(pred, axis=1)):
-            raise AssertionError("subtract the projection onto the span, not nothing")
-        inside = np.einsum("bk,bkd->bd", rng.normal(size=(b, k)), neighbours)
-        in_span = call_without(student_off_manifold_norm, OFF_MANIFOLD, inside, neighbours,
-                               what="off_manifold_norm")  # fmt: skip
-        in_span = np.asarray(in_span, dtype=float)
-        assert np.allclose(in_span, 0, atol=1e-6), "a combination of the neighbours has norm 0"
-        want = off_manifold_norm(pred, neighbours)
-        assert np.allclose(got, want, rtol=1e-6), (
-            "least squares: c = argmin ||A c - pred|| with A (D, k) the neighbours as columns"
-        )
-
-
-def check_finite_difference_constant(student_constant) -> None:
-    """``student_constant(a_nominal (S, A), a_pert (S, P, A), o_nominal (S, D), o_pert (S, P, D))``
-    -> float: per state the largest ``||a_i - a|| / ||o_i - o||`` over perturbations, averaged
-    over states."""
-    from minipusht.studies.lipschitz import finite_difference_constant
-
-    rng = np.random.default_rng(1)
-    s, p, a, d = 5, 7, 2, 6
-    args = (
-        rng.normal(size=(s, a)),
-        rng.normal(size=(s, p, a)),
-        rng.normal(size=(s, d)),
-        rng.normal(size=(s, p, d)),
-    )
-    want = finite_difference_constant(*args)
-    got = float(call_without(student_constant, FINITE_DIFFERENCE, *args, what="the constant"))
-    a_nom, a_pert, o_nom, o_pert = args
-    ratio = np.linalg.norm(a_pert - a_nom[:, None], axis=-1) / np.linalg.norm(
-        o_pert - o_nom[:, None], axis=-1
-    )
-    if np.isclose(got, ratio.mean()):
-        raise AssertionError("take the max over perturbations per state, then the mean")
-    if np.isclose(got, ratio.max()):
-        raise AssertionError("the max is per state; then average the states' maxima")
-    assert np.isclose(got, want), f"got {got:.4f}, expected {want:.4f}"
-    # A linear policy a = M o has constant ||M (o_i - o)|| / ||o_i - o|| <= ||M||_op.
-    m = rng.normal(size=(a, d))
-    o_nom, o_pert = args[2], args[3]
-    linear = (o_nom @ m.T, o_pert @ m.T, o_nom, o_pert)
-    lin = float(call_without(student_constant, FINITE_DIFFERENCE, *linear, what="the constant"))
-    assert lin <= np.linalg.norm(m, 2) + 1e-9, "a linear map's ratio cannot exceed its norm"
 
 
 # --- the Push-T lab: the student's MIP pushes the T ---------------------------------------

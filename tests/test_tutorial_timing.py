@@ -1,0 +1,52 @@
+"""The timing command (``python -m tutorial.timing``): one row per run, ``FULL = True`` really
+set, the kernel's CPU time read, a raising cell listed, a bad notebook refused in one line."""
+
+import csv
+
+import nbformat
+import pytest
+
+from tutorial import timing
+
+
+def _notebook(folder):
+    cells = [
+        nbformat.v4.new_code_cell("FULL = False  # True: more\nimport time"),
+        # the kernel's working directory is the notebook's folder
+        nbformat.v4.new_code_cell("open('seen.txt', 'a').write(f'{FULL} ')"),
+        nbformat.v4.new_code_cell("t = time.process_time()\n"
+                                  "while time.process_time() - t < 0.3:\n    pass"),
+        nbformat.v4.new_code_cell("raise ValueError('a stub left raising')"),
+    ]  # fmt: skip
+    path = folder / "tiny.ipynb"
+    nbformat.write(nbformat.v4.new_notebook(cells=cells), path)
+    return path
+
+
+def test_timing_runs_each_notebook_as_committed_and_with_full(tmp_path):
+    path = _notebook(tmp_path)
+    out = tmp_path / "out"
+    assert timing.main([str(path), "--full", "--quiet", "--out", str(out)]) == 0
+    assert (tmp_path / "seen.txt").read_text().split() == ["False", "True"]
+    with open(out / "timing.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["full"] for row in rows] == ["False", "True"]
+    for row in rows:
+        assert float(row["cpu_s"]) >= 0.3  # the busy cell's 0.3 s of process time at least
+        assert float(row["wall_s"]) >= float(row["cpu_s"]) / 4  # one kernel, few threads
+        assert row["errors"] == "3" and row["stopped"] == ""
+    assert "cpu_capability" in (out / "run.txt").read_text()
+
+
+def test_a_notebook_without_a_full_line_is_timed_once(tmp_path):
+    path = tmp_path / "plain.ipynb"
+    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("x = 1")]), path)
+    assert timing.measure(path, full=True, timeout=60) is None
+    assert timing.measure(path, full=False, timeout=60)["errors"] == ""
+
+
+def test_an_unreadable_notebook_exits_2_with_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        timing.main([str(tmp_path / "missing.ipynb"), "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip().startswith("python -m tutorial.timing: no such")
