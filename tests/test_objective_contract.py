@@ -208,3 +208,20 @@ def test_a_bad_declaration_is_named_when_the_file_loads(mylab):
     importlib.invalidate_caches()
     with pytest.raises(ValueError, match="it lacks DEFAULT_NOISE"):
         objectives.get("mylab.partial")
+
+
+def test_teacher_kwargs_is_the_one_way_a_distilling_objective_gets_its_teacher():
+    """CTM declares flow its teacher: the caller's ``train_teacher`` is asked for that objective
+    and its network comes back frozen, with its seconds; regression declares none and the caller
+    is never asked (both the toy runner and Push-T's training call this)."""
+    asked = []
+
+    def train_teacher(name):
+        asked.append(name)
+        return torch.nn.Linear(2, 2), 3
+
+    extra, seconds = objectives.teacher_kwargs("ctm", train_teacher)
+    assert asked == ["flow"] and seconds == 3.0 and isinstance(seconds, float)
+    assert not any(p.requires_grad for p in extra["teacher"].parameters())
+    assert objectives.teacher_kwargs("regression", train_teacher) == ({}, 0.0)
+    assert asked == ["flow"]

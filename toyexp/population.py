@@ -131,10 +131,9 @@ def _trained(name, hparams, obs, act, config: Config, seed: int) -> torch.nn.Mod
     """The objective's network trained on ``(obs, act)``; an objective that distils a trained
     network (``TEACHER``) first gets that one, trained the same way and frozen."""
     module = objectives.get(name)
-    teacher = {}
-    if objectives.declared(module, "TEACHER") is not None:
-        flow = _trained(module.TEACHER, {}, obs, act, config, seed)
-        teacher = {"teacher": flow.requires_grad_(False)}
+    teacher, _ = objectives.teacher_kwargs(
+        name, lambda t: (_trained(t, {}, obs, act, config, seed), 0.0)
+    )
     torch.manual_seed(seed)
     width = 1 + objectives.declared(module, "OBS_EXTRA")  # a flow map also sees its time gap
     net = nets.ConditionalMLP(width, 1, hidden=config.hidden, depth=config.depth)

@@ -268,7 +268,9 @@ def _train_seeds(jobs: tuple[Job, ...], name: str, hparams: dict) -> list[tuple]
     return [(net, history, share) for net, history in zip(trained, histories, strict=True)]
 
 
-# Teachers trained in this process, by (job without specs, objective name).
+# Teachers trained in this process, by (job without specs, objective name): the toy runner's
+# store for ``objectives.teacher_kwargs`` (toy networks train in seconds and have no cache on
+# disk; every process that needs a teacher trains it once, bit for bit the same network).
 TEACHERS: dict[tuple, tuple] = {}
 
 
@@ -289,8 +291,7 @@ def warm_up(jobs) -> None:
     network."""
     for job in {job.specs[0].name: job for job in jobs}.values():
         short, name = replace(job, steps=2), job.specs[0].name
-        teacher_name = objectives.declared(objectives.get(name), "TEACHER")
-        extra = {} if teacher_name is None else {"teacher": _train(short, teacher_name, {})[0]}
+        extra, _ = objectives.teacher_kwargs(name, lambda t, short=short: _train(short, t, {})[::2])
         _train(short, name, {**job.specs[0].hparams, **extra})
 
 
@@ -301,12 +302,13 @@ def run_job(job: Job) -> dict:
     """
     torch.set_num_threads(1)
     first = job.specs[0]
-    teacher_name, timing = objectives.declared(objectives.get(first.name), "TEACHER"), {}
+    timing = {}
     kept = TEACHERS.get((replace(job, specs=()), first.name)) if not first.hparams else None
-    if teacher_name is not None:
-        teacher, _, teacher_s = trained_teacher(job, teacher_name)
-        teacher.requires_grad_(False)  # trained already; the student's loss only reads it
-        net, history, own_s = _train(job, first.name, {**first.hparams, "teacher": teacher})
+    extra, teacher_s = objectives.teacher_kwargs(
+        first.name, lambda name: trained_teacher(job, name)[::2]
+    )
+    if extra:
+        net, history, own_s = _train(job, first.name, {**first.hparams, **extra})
         train_s, timing = teacher_s + own_s, {"teacher_s": teacher_s}
     elif kept is not None:  # this flow was trained already, as a teacher
         net, history, train_s = kept

@@ -237,15 +237,14 @@ def train(
         else:
             meta["path"] = str(existing)
             return policy, meta
-    teacher_kwargs, teacher_seconds = {}, 0.0
-    teacher_name = objectives.declared(objectives.get(config.objective), "TEACHER")
-    if teacher_name is not None:  # CTM and LMD distil this seed's flow, trained (or loaded) first
-        teacher_config = replace(config, objective=teacher_name, variant=None)
-        teacher, teacher_meta = train(
-            teacher_config, dataset, seed, progress=progress, cache_dir=cache_dir
-        )
-        teacher_kwargs = {"teacher": teacher.net.requires_grad_(False)}
-        teacher_seconds = float(teacher_meta["train_seconds"])
+
+    def train_teacher(name: str) -> tuple[torch.nn.Module, float]:  # through the checkpoint cache
+        teacher, meta = train(replace(config, objective=name, variant=None), dataset, seed,
+                              progress=progress, cache_dir=cache_dir)  # fmt: skip
+        return teacher.net, meta["train_seconds"]
+
+    # CTM and LMD distil this seed's flow, trained (or loaded) first
+    teacher_kwargs, teacher_seconds = objectives.teacher_kwargs(config.objective, train_teacher)
     training_device(config.device)  # ValueError before any work when it is not available here
     (obs_t, act_t), (obs_norm, act_norm) = training_data(config, ds)
     torch.manual_seed(seed)

@@ -31,7 +31,7 @@ Optional (the default when absent in brackets):
 - ``OBS_EXTRA``: observation columns its network needs beyond the task's (the shortcut
   objectives pack a second time there, ``_flowmap``) [0].
 - ``TEACHER``: the objective whose trained network ``loss`` distils, passed as ``teacher=``
-  (frozen); the toy runner and Push-T train it through their caches [none].
+  (frozen), always through ``teacher_kwargs`` [none].
 
 with the network protocol ``net(obs (B, obs_dim), x (B, *act_shape), t (B,)) -> (B, *act_shape)``.
 The two-pass objectives' ``sample`` also takes ``perturb=None``, a callable applied to the first
@@ -52,6 +52,7 @@ the few-step flow-map objectives of this folder (claim S1).
 
 import importlib
 import pkgutil
+from collections.abc import Callable
 from types import ModuleType
 
 from . import (
@@ -160,6 +161,24 @@ def _problems(module: ModuleType) -> list[str]:
 def declared(module: ModuleType, name: str):
     """The objective ``module``'s declaration ``name`` (one of ``OPTIONAL``), or its default."""
     return getattr(module, name, OPTIONAL[name])
+
+
+def teacher_kwargs(name: str, train_teacher: Callable[[str], tuple]) -> tuple[dict, float]:
+    """How a distilling objective gets its teacher, the one way for every caller.
+
+    For the objective ``name`` that declares ``TEACHER``, ``train_teacher(TEACHER)`` returns
+    ``(network, seconds)``: the caller trains it with the student's data, seed and budget, or
+    takes it from where it keeps trained networks (Push-T: the checkpoint cache; the toy runner,
+    whose networks train in seconds and are not cached on disk: the ones trained in its
+    process). The network is frozen and handed to ``loss`` as ``{"teacher": network}``, with
+    its training seconds (a distilled policy's training time is end to end). Any other
+    objective: ``({}, 0.0)``, and ``train_teacher`` is not called.
+    """
+    teacher_name = declared(get(name), "TEACHER")
+    if teacher_name is None:
+        return {}, 0.0
+    network, seconds = train_teacher(teacher_name)
+    return {"teacher": network.requires_grad_(False)}, float(seconds)
 
 
 def get(name: str | ModuleType) -> ModuleType:
