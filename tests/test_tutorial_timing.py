@@ -26,7 +26,9 @@ def _notebook(folder):
 def test_timing_runs_each_notebook_as_committed_and_with_full(tmp_path):
     path = _notebook(tmp_path)
     out = tmp_path / "out"
-    assert timing.main([str(path), "--full", "--quiet", "--out", str(out)]) == 0
+    assert timing.main([str(path), "--full", "--keep", "--quiet", "--out", str(out)]) == 0
+    executed = nbformat.read(out / "executed" / "tiny_full.ipynb", as_version=4)
+    assert executed.cells[0].source.startswith("FULL = True")
     assert (tmp_path / "seen.txt").read_text().split() == ["False", "True"]
     with open(out / "timing.csv", newline="") as f:
         rows = list(csv.DictReader(f))

@@ -58,8 +58,10 @@ def set_full(nb) -> bool:
     return False
 
 
-def measure(path: Path, full: bool, timeout: float) -> dict | None:
-    """One timed run of the notebook at ``path``; None when ``full`` and it has no FULL line."""
+def measure(path: Path, full: bool, timeout: float, keep: Path | None = None) -> dict | None:
+    """One timed run of the notebook at ``path``; None when ``full`` and it has no FULL line.
+    ``keep``: write the executed notebook there (``<stem>[_full].ipynb``, parents' names
+    joined for the solutions copies), to read what its cells printed."""
     import nbformat
 
     nb = read(str(path))
@@ -76,6 +78,10 @@ def measure(path: Path, full: bool, timeout: float) -> dict | None:
     start = time.monotonic()
     stopped = execute(str(path), nb, kernel_env(), timeout, on_cell=on_cell)
     wall = time.monotonic() - start
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+        stem = f"{path.parent.name}_{path.stem}" if path.parent.name == "solutions" else path.stem
+        nbformat.write(nb, keep / f"{stem}{'_full' * full}.ipynb")
     cpu = float("nan")
     for output in nb.cells[-1].get("outputs", []):
         if output.get("name") == "stdout":
@@ -108,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                         "--out tutorial/results)")  # fmt: skip
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, metavar="SECONDS",
                         help=f"time allowed per run (default {DEFAULT_TIMEOUT:g})")  # fmt: skip
+    parser.add_argument("--keep", action="store_true",
+                        help="also write each executed notebook to --out/executed/")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     paths = [Path(p).resolve() for p in args.notebooks] or default_notebooks()
@@ -118,8 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"python -m tutorial.timing: {exc}\n")
     runs = [(path, full) for path in paths for full in ((False, True) if args.full else (False,))]
     rows, start = [], time.monotonic()
+    keep = Path(args.out) / "executed" if args.keep else None
     for path, full in tqdm(runs, desc="notebooks", disable=args.quiet):
-        row = measure(path, full, args.timeout)
+        row = measure(path, full, args.timeout, keep)
         if row is not None:
             rows.append(row)
             print(" ".join(f"{k}={v}" for k, v in row.items()), flush=True)
