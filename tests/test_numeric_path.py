@@ -10,6 +10,7 @@ from toyexp.plumbing import records
 
 MACHINE_FIELDS = (
     "cpu",
+    "cpu_isa",
     "cpu_capability",
     "kernel_isa",
     "torch_threads",

@@ -182,12 +182,13 @@ def kernel_isa() -> str:
 
 
 def machine() -> dict[str, str | int]:
-    """What a float result depends on besides the code and the seeds: the CPU model, the
-    kernel path torch dispatches to on it (``torch.backends.cpu.get_cpu_capability()``: the
-    same seeded draw differs between ``AVX2`` and ``AVX512``), the instruction set every
-    numeric library runs with (``kernel_isa``: torch's capability can be capped alone, and
-    then oneDNN and MKL still take their AVX-512 paths), this process's torch threads
-    (reductions split by thread) and the versions of python, torch, numpy and pymunk (the
+    """What a float result depends on besides the code and the seeds: the CPU model (and the
+    widest instruction set it offers, ``native_isa``), the kernel path torch dispatches to on
+    it (``torch.backends.cpu.get_cpu_capability()``: the same seeded draw differs between
+    ``AVX2`` and ``AVX512``), the instruction set every numeric library runs with
+    (``kernel_isa``: torch's capability can be capped alone, and then oneDNN and MKL still
+    take their AVX-512 paths), this process's torch threads (reductions split by thread) and
+    the versions of python, torch, numpy and pymunk (the
     Push-T physics). Stored in every ``run.txt`` and every Push-T checkpoint."""
     from importlib import metadata
 
@@ -200,6 +201,7 @@ def machine() -> dict[str, str | int]:
         pymunk = "not installed"
     return {
         "cpu": cpu_model(),
+        "cpu_isa": native_isa(),  # what the CPU offers, whatever the caps below
         "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
         "kernel_isa": kernel_isa(),
         "torch_threads": int(torch.get_num_threads()),
