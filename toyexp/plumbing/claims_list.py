@@ -221,7 +221,7 @@ CLAIMS = [
         "best range with 2x training); flow and MIP above regression, where the paper has them "
         "level (the gap shrinks to +0.046 with 2x training, and stays)",
         ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv",
-         "minipusht/results/p1_20k/p1_paired.csv"),
+         "minipusht/results/p1_20k/p1_paired.csv", "minipusht/results/validation/p1_summary.csv"),
         f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
     ),
     Claim(
