@@ -40,7 +40,7 @@ CLAIMS = [
     Claim(
         "E1", "sin(1/x), N = 1024, 4-layer MLP: neither regression nor flow fits the high "
         "frequencies; flow(z = 0) ≈ regression",
-        "1000 steps, 3 seeds, MSE on |x| < 0.1: regression 0.497 ± 0.061, flow z = 0 "
+        "1000 steps, 3 seeds, MSE on |x| < 0.1: regression 0.498 ± 0.045, flow z = 0 "
         "0.503 ± 0.011, predicting 0: 0.520. With 10x training or FiLM regression starts to "
         "fit the band and flow does not.",
         ("python -m toyexp --task sin_inverse",),
