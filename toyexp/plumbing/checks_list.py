@@ -221,7 +221,7 @@ CHECKS = {
     "D1": Check((study("diversity"),), (
         paired("diversity", "level", value="route_entropy_bits"),
     ), "minutes"),
-    "S1": Check((Rerun("python -m toyexp --shortcuts --sequential --jobs 1 --out {out}",
+    "S1": Check((Rerun("python -m toyexp --shortcuts --jobs 1 --out {out}",
                        (f"{TOY}/shortcuts/*.csv",), f"{TOY}/shortcuts/run.txt"),
                  study("shortcuts")), (
         Lowest(f"{TOY}/shortcuts/shortcuts.csv", "l2_mean", "objective", "mip",

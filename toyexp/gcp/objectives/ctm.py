@@ -21,7 +21,7 @@ stateless. Kim et al. compare the two sides after mapping both to data with the 
 network, solve with Heun steps on a discrete grid and add a GAN term; here the comparison is at
 t, and there is no GAN term. Pass a frozen flow network, ``teacher.requires_grad_(False)``, as
 ``teacher=`` (``toyexp.gcp.train.fit`` forwards it to ``loss``; ``sample`` needs no teacher).
-Training time is the flow's plus the map's: 2.0-2.3 times MIP's on the toy tasks at equal steps
+Training time is the flow's plus the map's: 2.3-3.3 times MIP's on the toy tasks at equal steps
 (claim S1, ``toyexp/results/README.md``).
 Sampling jumps with the learned map: x_{k+1} = X_{k/n,(k+1)/n}(x_k) from x_0 = z, 2 jumps by
 default, any n >= 1 valid.

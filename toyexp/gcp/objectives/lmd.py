@@ -13,7 +13,7 @@ flows through both, through the teacher's input too (its weights stay fixed): pa
 flow network, ``teacher.requires_grad_(False)``, as ``teacher=`` (``toyexp.gcp.train.fit`` forwards
 it to ``loss``; ``sample`` needs no teacher). Training time is the flow's plus the map's; the
 JVP and the backward pass through it make a step about 6 times flow's (on the toy tasks the
-total is 4.2-4.7 times MIP's, ``toyexp/results/README.md``). At t = s
+total is 3.6-4.7 times MIP's, ``toyexp/results/README.md``). At t = s
 the loss is || u(o, I_s, s, s) - b_s(I_s) ||^2: velocity distillation. Flow map matching samples
 (s, t) on the whole square (maps backward in time too); only s <= t is used here.
 Sampling jumps with the learned map: x_{k+1} = X_{k/n,(k+1)/n}(x_k) from x_0 = z, 2 jumps by

@@ -20,7 +20,7 @@ target is linear in a - z, so its conditional mean uses b_s: the identity holds 
 Geng et al.'s (s, t) are (t, r) in their notation with time reversed; they sample times from a
 logit-normal law and weight the loss adaptively; here times are uniform and the loss plain.
 No teacher: one training stage, but the JVP makes a step about 4 times flow's (on the toy
-tasks 2.3-2.8 times MIP's training time, ``toyexp/results/README.md``), and the target's own
+tasks 1.9-2.1 times MIP's training time, ``toyexp/results/README.md``), and the target's own
 derivative wants a small step size (the bimodal toy trains at lr 1e-3, not 2e-3).
 Sampling jumps with the learned map (``_flowmap``): x_{k+1} = x_k + (1/n) u(o, x_k, k/n, (k+1)/n)
 from x_0 = z, 2 jumps by default, any n >= 1 valid.
