@@ -100,8 +100,8 @@ CHECKS = {
                than=where(objective="ref:zero"), factor=0.5)
           for o in ("regression", "flow@9:zero")),
         # flow(z = 0) ~ regression: no further from regression than 1.5 x the distance between
-        # two regression seeds (where the README finds them different curves, at longer
-        # training, the distance is twice that or more)
+        # two regression seeds (0.9x at this budget; where the curves move apart with longer
+        # training, the README has 1.4-1.7x with concatenation and 3x with FiLM at 1000 steps)
         Cell(f"{SIN}_pairs.csv", where(objective="flow@9:zero vs regression"), "rel_high_mean",
              "<", than=where(objective="regression vs regression (next seed)"), factor=1.5),
     ), "minutes"),
