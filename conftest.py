@@ -35,13 +35,14 @@ MAX_WORKERS = 2
 
 # The notebooks with a cell that runs for more than the slow marker's ~20 s (--durations shows
 # the cells' times): 01 fits the ten objectives and its solutions run the flow and MIP labs and
-# the capstone's describe (each a slow test of its own); 03 trains its toy networks; 06
-# evaluates the shipped Push-T policies over many episodes. The quick suite skips each of them
+# the capstone's describe (each a slow test of its own); 02 trains its sin(1/x) networks; 03
+# trains its toy networks; 06 evaluates the shipped Push-T policies over many episodes. The quick suite skips each of them
 # whole, since a notebook's cells share one kernel.
 SLOW_NOTEBOOKS = frozenset(
     {
         "tutorial/01_objectives.ipynb",
         "tutorial/solutions/01_objectives.ipynb",
+        "tutorial/02_expressivity.ipynb",
         "tutorial/03_manifold_adherence.ipynb",
         "tutorial/06_minipusht.ipynb",
     }

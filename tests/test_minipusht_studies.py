@@ -336,6 +336,7 @@ def test_study_cli_bad_arguments_exit_2(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow  # about 20 s: CI's --durations
 def test_lipschitz_and_off_manifold_studies_write_their_results(tmp_path, monkeypatch):
     """Both studies end to end on the shipped seed-0 policies, shrunk to a few states."""
     from minipusht.studies import lipschitz, off_manifold

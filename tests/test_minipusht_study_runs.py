@@ -90,6 +90,7 @@ def test_reduction_trains_each_convention_and_pairs_theirs_with_ours(tiny_zoo, t
     assert trained == {"sum", "horizon_mean"}  # both conventions trained, not one twice
 
 
+@pytest.mark.slow  # over 20 s: CI's --durations
 def test_chunk_pairs_horizons_objectives_and_the_claim(tiny_zoo, tmp_path, monkeypatch):
     tiny_entry = zoo.entry
     # 16 channels: group norm needs more than one value per group on a single-action chunk
@@ -169,6 +170,7 @@ def few_validation(monkeypatch):
     monkeypatch.setattr(probe, "VALIDATION", ("deterministic", 2, 1000))
 
 
+@pytest.mark.slow  # over 20 s: CI's --durations
 def test_mean_action_pairs_each_noise_mode_with_gaussian(tiny_zoo, tmp_path):
     from minipusht.studies import mean_action
 
