@@ -138,9 +138,8 @@ CHECKS = {
     "C2": Check((study("nfe"),), (
         paired("nfe", "better", method="mip", nfe=2, value="success"),
         paired("nfe", "better", method="flow", nfe=9, baseline=1, value="success"),
-        paired("nfe", "worse", method="residual_regression", nfe=2, value="success"),
-        paired("nfe", "better", method="straight_flow", nfe=3, baseline=1, value="success"),
-        paired("nfe", "level", method="straight_flow", value="score"),
+        paired("nfe", "level", method="residual_regression", nfe=2, value=("score", "success")),
+        paired("nfe", "level", method="straight_flow", value=("score", "success")),
         paired("nfe", "level", method="mip", value="score"),
         paired("nfe", "level", method="flow", nfe=20, baseline=9, value="score"),
     ), "minutes"),

@@ -119,13 +119,14 @@ CLAIMS = [
     ),
     Claim(
         "C2", "only MIP and flow improve with NFE (Tool-Hang)",
-        "P1 policies, 3 seeds, paired, success: MIP's second pass +0.26 [+0.06, +0.46], flow 9 "
-        "steps vs 1 +0.59 [+0.28, +0.89], RR's second pass -0.07 [-0.14, -0.01], SF 3 steps vs 1 "
-        "+0.05 [+0.00, +0.10]. Score: MIP +0.068 [-0.008, +0.144] (higher in every seed), SF "
-        "level, flow level beyond 9 steps.",
+        "P1 policies, 3 seeds, 100 test states, paired, success: MIP's second pass +0.17 "
+        "[+0.02, +0.32], flow 9 steps vs 1 +0.47 [+0.23, +0.71]; RR's second pass -0.05 [-0.17, "
+        "+0.06] and SF at 3 or 9 steps level. Score: MIP +0.071 [-0.007, +0.149] (higher in "
+        "every seed), flow level beyond 9 steps.",
         ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: MIP and flow gain and RR loses (success); SF's score is flat but its success "
-        "at 3 steps edges up, and MIP's score gain is level at 3 seeds",
+        "**reproduced** in success (the paper's metric): MIP and flow gain, SF and RR do not; "
+        "MIP's score gain is level at 3 seeds (on the validation states: partly, RR lost and SF "
+        "edged up)",
         ("minipusht/results/nfe.csv",), f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
     ),
     Claim(
@@ -221,7 +222,7 @@ CLAIMS = [
         "best range with 2x training); flow and MIP above regression, where the paper has them "
         "level (the gap shrinks to +0.046 with 2x training, and stays)",
         ("minipusht/results/p1_summary.csv", "minipusht/results/p1_paired.csv",
-         "minipusht/results/p1_20k/p1_paired.csv"),
+         "minipusht/results/p1_20k/p1_paired.csv", "minipusht/results/validation/p1_summary.csv"),
         f"{PUSHT}#p1-five-objectives-in-closed-loop", "tutorial/06_minipusht.ipynb",
     ),
     Claim(
