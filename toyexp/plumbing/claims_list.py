@@ -108,12 +108,15 @@ CLAIMS = [
     Claim(
         "C1", "MIP ≈ TSD ≈ flow > regression ≈ SF ≥ RR; MIP-NoSup, MIP-Dagger worse than MIP "
         "(Tool-Hang: TSD 0.80, MIP 0.80, MIP-NoSup 0.42, MIP-Dagger 0.64, RR 0.54, SF 0.54)",
-        "3 seeds, score: MIP 0.972 ≈ flow 0.963 ≈ TSD 0.945 > regression 0.899 ≈ SF 0.890 / "
-        "0.894 / 0.887 (NFE 1 / 3 / 9) ≥ RR 0.830; MIP-NoSup 0.885 / 0.879, MIP-Dagger 0.896 "
-        "below MIP (paired; TSD below MIP on success). At coverage > 0.98 no gap opens.",
+        "3 seeds, 100 test states, score: MIP 0.976 ≈ flow 0.955 > regression 0.850 ≈ RR 0.849; "
+        "TSD 0.938 and MIP-NoSup [end to end] 0.874 below MIP; SF 0.878 / 0.886 / 0.889 (NFE 1 / "
+        "3 / 9) above regression at 3 and 9; MIP-NoSup [printed] 0.912 and MIP-Dagger 0.908 "
+        "level with MIP (paired). At coverage > 0.98 no gap opens.",
         ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht precision --seeds 0 1 2 --out minipusht/results"),
-        "**reproduced** on Push-T's score (the paper: Tool-Hang success)",
+        "**partly** on Push-T's score (the paper: Tool-Hang success): MIP ≈ flow > regression ≈ "
+        "RR holds; TSD below MIP, SF above regression, MIP-NoSup [printed] and MIP-Dagger level "
+        "with MIP (on the validation states: reproduced)",
         ("minipusht/results/variants.csv", "minipusht/results/precision.csv"),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
@@ -131,10 +134,12 @@ CLAIMS = [
     ),
     Claim(
         "C3", "noise in the observation (MIP-Obs, MIP-Dagger-Obs) degrades",
-        "3 seeds, score: MIP-Obs 0.713 vs MIP 0.972 (-0.258 [-0.327, -0.190]); MIP-Dagger-Obs "
-        "0.777 vs MIP-Dagger 0.896 (-0.119 [-0.189, -0.049]); Tool-Hang 0.00 for both.",
+        "3 seeds, 100 test states: MIP-Obs 0.694 vs MIP 0.976 in score (-0.282 [-0.352, "
+        "-0.213]); MIP-Dagger-Obs vs MIP-Dagger in success 0.36 vs 0.64 (-0.28 [-0.45, -0.12]), "
+        "in score level (-0.138 [-0.310, +0.035]); Tool-Hang 0.00 for both.",
         ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",),
-        "**reproduced**: both degrade (neither collapses to 0 in score)",
+        "**reproduced** in success: both degrade (in score MIP-Dagger-Obs's loss is level at 3 "
+        "seeds, worse on the validation states; neither collapses to 0)",
         ("minipusht/results/variants.csv",),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
