@@ -145,8 +145,9 @@ CLAIMS = [
     ),
     Claim(
         "C4", "L1 helps regression; the ordering holds under L1 and L2",
-        "3 seeds, score L1 vs L2: regression 0.974 vs 0.899 (+0.075 [+0.003, +0.147]), flow "
-        "0.981 vs 0.963, MIP 0.993 vs 0.972; under L1 flow and MIP are level with regression.",
+        "3 seeds, 100 test states, score L1 vs L2: regression 0.989 vs 0.850 (+0.138 [+0.060, "
+        "+0.217]), flow 0.974 vs 0.955, MIP 0.998 vs 0.976 (both level); under L1 flow and MIP "
+        "are level with regression.",
         ("python -m minipusht loss --seeds 0 1 2 --out minipusht/results",),
         "**partly**: L1 helps regression most; under L1 the ordering is gone",
         ("minipusht/results/loss.csv",),
