@@ -290,9 +290,10 @@ CLAIMS = [
         "S1", "at 2 steps MIP matches or beats shortcut policies distilled from a flow (CTM, LMD; "
         "Tool-Hang average MIP 0.64-0.88, CTM 0.26-0.37, LMD 0.52) in about half CTM's time",
         "Toy tasks, 3 seeds, 2 NFE, L2: MIP 0.044 / 0.167 / 0.024 against CTM 0.138 / 0.443 / "
-        "0.207, LMD and MeanFlow higher still. Push-T, recipe's network, 3 seeds, score at 2 "
-        "calls: MIP 0.972, LMD 0.867 (-0.105 [-0.140, -0.070]), CTM 0.712, MeanFlow 0.701, flow "
-        "0.767; flow at 9 steps 0.963 (level). CTM end to end 2.25x MIP's training time (bench).",
+        "0.207, LMD and MeanFlow higher still. Push-T, recipe's network, 3 seeds, test states, "
+        "score at 2 calls: MIP 0.976, LMD 0.861 (-0.116 [-0.142, -0.090]), MeanFlow 0.719, CTM "
+        "0.711, flow 0.738; flow at 9 steps 0.955 (level). CTM end to end 2.25x MIP's training "
+        "time (bench).",
         ("python -m toyexp --shortcuts --sequential --jobs 1",
          "python -m toyexp.population --shortcuts --out toyexp/results",
          "python -m minipusht shortcuts --seeds 0 1 2 --out minipusht/results"),
