@@ -217,7 +217,9 @@ CHECKS = {
     ), "minutes"),
     "P5": Check((study("quality"),), (
         paired("quality", "better", objective=("flow", "mip"), baseline="regression",
-               value="score", comparison="minus regression"),
+               value="score", comparison="minus regression", style=("noisy", "delayed")),
+        paired("quality", "better", objective="mip", baseline="regression", value="success",
+               comparison="minus regression"),
         paired("quality", "better", objective=("flow", "mip"), value="cost", style="delayed",
                of="score"),
     ), "minutes"),

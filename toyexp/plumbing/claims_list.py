@@ -267,14 +267,15 @@ CLAIMS = [
     ),
     Claim(
         "P5", "dataset quality: GCPs stay above regression, though they lose more",
-        "200 demos per expert style, 3 seeds, score: flow and MIP above regression on every "
-        "style (delayed expert: regression 0.634, MIP 0.778, flow 0.861). The delayed data "
-        "cost regression most (-0.245), MIP -0.189, flow -0.098 (both losses smaller than "
-        "regression's, paired); the noisy data cost nobody. In success (the paper's metric, on "
-        "Tool-Hang) MIP is above regression on every style, flow only on the delayed data.",
+        "200 demos per expert style, 3 seeds, 100 test states, score: flow and MIP above "
+        "regression on the noisy and delayed data (delayed: regression 0.609, MIP 0.787, flow "
+        "0.846), flow also on the deterministic (MIP +0.080 [-0.003, +0.162], level). The delayed "
+        "data cost regression most (-0.265), MIP -0.167, flow -0.107 (both smaller, paired). In "
+        "success (the paper's metric) MIP is above regression on every style.",
         ("python -m minipusht quality --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: GCPs above regression at every quality (reproduced); they lose less, not "
-        "more (not reproduced)",
+        "**partly**: GCPs above regression on the worse data (on the good data flow in score, MIP "
+        "in success; on the validation states both on every style); they lose less, not more "
+        "(not reproduced)",
         ("minipusht/results/quality.csv",), f"{PUSHT}#p5-dataset-quality-quality",
     ),
     Claim(
