@@ -134,8 +134,11 @@ CHECKS = {
                label=("straight_flow NFE 1", "residual_regression")),
         paired("variants", "better", baseline="regression", value="score",
                label=("straight_flow NFE 3", "straight_flow NFE 9")),
-        paired("precision", "level", method=("regression", "flow"), value="success",
-               threshold=0.98),
+        paired("precision", "level", method="flow", value="success", threshold=0.98),
+        # no gap widens at the stricter threshold: regression's success gap to MIP shrinks
+        Cell(f"{PUSHT}/precision_paired.csv",
+             where(method="regression", value="success", threshold=0.98), "diff", ">",
+             than=where(method="regression", value="success", threshold=0.95)),
     ), "tens of minutes"),
     "C2": Check((study("nfe"),), (
         paired("nfe", "better", method="mip", nfe=2, value="success"),

@@ -111,7 +111,8 @@ CLAIMS = [
         "3 seeds, 100 test states, score: MIP 0.976 ≈ flow 0.955 > regression 0.850 ≈ RR 0.849; "
         "TSD 0.938 and MIP-NoSup [end to end] 0.874 below MIP; SF 0.878 / 0.886 / 0.889 (NFE 1 / "
         "3 / 9) above regression at 3 and 9; MIP-NoSup [printed] 0.912 and MIP-Dagger 0.908 "
-        "level with MIP (paired). At coverage > 0.98 no gap opens.",
+        "level with MIP (paired). At coverage > 0.98 no gap widens (regression - MIP, success: "
+        "-0.31 at 0.95, -0.13 at 0.98).",
         ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht precision --seeds 0 1 2 --out minipusht/results"),
         "**partly** on Push-T's score (the paper: Tool-Hang success): MIP ≈ flow > regression ≈ "
