@@ -244,13 +244,15 @@ CLAIMS = [
     Claim(
         "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
         "8 / 16 / 32)",
-        "VINN-style lookup in the 1000 demos, score 0.40 / 0.48 / 0.55 / 0.47 at chunk 1 / 8 / "
-        "16 / 32; in disjoint thirds of them 0.24-0.35. P4's learned policies at chunks 8-32 "
-        "score 0.18-0.51 above the lookup (paired); single-action ones 0.18-0.29 below it.",
+        "VINN-style lookup in the 1000 demos, 100 test states, score 0.35 / 0.43 / 0.52 / 0.45 "
+        "at chunk 1 / 8 / 16 / 32; in disjoint thirds of them 0.21-0.31. On the validation "
+        "states P4's learned policies at chunks 8-32 scored 0.18-0.51 above the lookup (paired); "
+        "single-action ones 0.18-0.29 below it.",
         ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",
          "python -m minipusht knn --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** at chunks 8-32, reversed at chunk 1 (where learned policies fail); far "
-        "from the paper's ~0 on this easier task",
+        "from the paper's ~0 on this easier task (the comparison with P4 on the validation "
+        "states until P4 is rerun)",
         ("minipusht/results/knn.csv", "minipusht/results/knn_versus_learned.csv"),
         f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
     ),
