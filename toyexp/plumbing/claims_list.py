@@ -108,39 +108,47 @@ CLAIMS = [
     Claim(
         "C1", "MIP ≈ TSD ≈ flow > regression ≈ SF ≥ RR; MIP-NoSup, MIP-Dagger worse than MIP "
         "(Tool-Hang: TSD 0.80, MIP 0.80, MIP-NoSup 0.42, MIP-Dagger 0.64, RR 0.54, SF 0.54)",
-        "3 seeds, score: MIP 0.972 ≈ flow 0.963 ≈ TSD 0.945 > regression 0.899 ≈ SF 0.890 / "
-        "0.894 / 0.887 (NFE 1 / 3 / 9) ≥ RR 0.830; MIP-NoSup 0.885 / 0.879, MIP-Dagger 0.896 "
-        "below MIP (paired; TSD below MIP on success). At coverage > 0.98 no gap opens.",
+        "3 seeds, 100 test states, score: MIP 0.976 ≈ flow 0.955 > regression 0.850 ≈ RR 0.849; "
+        "TSD 0.938 and MIP-NoSup [end to end] 0.874 below MIP; SF 0.878 / 0.886 / 0.889 (NFE 1 / "
+        "3 / 9) above regression at 3 and 9; MIP-NoSup [printed] 0.912 and MIP-Dagger 0.908 "
+        "level with MIP (paired). At coverage > 0.98 no gap widens (regression - MIP, success: "
+        "-0.31 at 0.95, -0.13 at 0.98).",
         ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht precision --seeds 0 1 2 --out minipusht/results"),
-        "**reproduced** on Push-T's score (the paper: Tool-Hang success)",
+        "**partly** on Push-T's score (the paper: Tool-Hang success): MIP ≈ flow > regression ≈ "
+        "RR holds; TSD below MIP, SF above regression, MIP-NoSup [printed] and MIP-Dagger level "
+        "with MIP (on the validation states: reproduced)",
         ("minipusht/results/variants.csv", "minipusht/results/precision.csv"),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
     Claim(
         "C2", "only MIP and flow improve with NFE (Tool-Hang)",
-        "P1 policies, 3 seeds, paired, success: MIP's second pass +0.26 [+0.06, +0.46], flow 9 "
-        "steps vs 1 +0.59 [+0.28, +0.89], RR's second pass -0.07 [-0.14, -0.01], SF 3 steps vs 1 "
-        "+0.05 [+0.00, +0.10]. Score: MIP +0.068 [-0.008, +0.144] (higher in every seed), SF "
-        "level, flow level beyond 9 steps.",
+        "P1 policies, 3 seeds, 100 test states, paired, success: MIP's second pass +0.17 "
+        "[+0.02, +0.32], flow 9 steps vs 1 +0.47 [+0.23, +0.71]; RR's second pass -0.05 [-0.17, "
+        "+0.06] and SF at 3 or 9 steps level. Score: MIP +0.071 [-0.007, +0.149] (higher in "
+        "every seed), flow level beyond 9 steps.",
         ("python -m minipusht nfe --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: MIP and flow gain and RR loses (success); SF's score is flat but its success "
-        "at 3 steps edges up, and MIP's score gain is level at 3 seeds",
+        "**reproduced** in success (the paper's metric): MIP and flow gain, SF and RR do not; "
+        "MIP's score gain is level at 3 seeds (on the validation states: partly, RR lost and SF "
+        "edged up)",
         ("minipusht/results/nfe.csv",), f"{PUSHT}#c2-a2-p2-function-evaluations-nfe",
     ),
     Claim(
         "C3", "noise in the observation (MIP-Obs, MIP-Dagger-Obs) degrades",
-        "3 seeds, score: MIP-Obs 0.713 vs MIP 0.972 (-0.258 [-0.327, -0.190]); MIP-Dagger-Obs "
-        "0.777 vs MIP-Dagger 0.896 (-0.119 [-0.189, -0.049]); Tool-Hang 0.00 for both.",
+        "3 seeds, 100 test states: MIP-Obs 0.694 vs MIP 0.976 in score (-0.282 [-0.352, "
+        "-0.213]); MIP-Dagger-Obs vs MIP-Dagger in success 0.36 vs 0.64 (-0.28 [-0.45, -0.12]), "
+        "in score level (-0.138 [-0.310, +0.035]); Tool-Hang 0.00 for both.",
         ("python -m minipusht variants --seeds 0 1 2 --out minipusht/results",),
-        "**reproduced**: both degrade (neither collapses to 0 in score)",
+        "**reproduced** in success: both degrade (in score MIP-Dagger-Obs's loss is level at 3 "
+        "seeds, worse on the validation states; neither collapses to 0)",
         ("minipusht/results/variants.csv",),
         f"{PUSHT}#c1-c3-the-ablation-ladder-variants-and-a-high-precision-push-t-precision",
     ),
     Claim(
         "C4", "L1 helps regression; the ordering holds under L1 and L2",
-        "3 seeds, score L1 vs L2: regression 0.974 vs 0.899 (+0.075 [+0.003, +0.147]), flow "
-        "0.981 vs 0.963, MIP 0.993 vs 0.972; under L1 flow and MIP are level with regression.",
+        "3 seeds, 100 test states, score L1 vs L2: regression 0.989 vs 0.850 (+0.138 [+0.060, "
+        "+0.217]), flow 0.974 vs 0.955, MIP 0.998 vs 0.976 (both level); under L1 flow and MIP "
+        "are level with regression.",
         ("python -m minipusht loss --seeds 0 1 2 --out minipusht/results",),
         "**partly**: L1 helps regression most; under L1 the ordering is gone",
         ("minipusht/results/loss.csv",),
@@ -236,13 +244,15 @@ CLAIMS = [
     Claim(
         "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
         "8 / 16 / 32)",
-        "VINN-style lookup in the 1000 demos, score 0.40 / 0.48 / 0.55 / 0.47 at chunk 1 / 8 / "
-        "16 / 32; in disjoint thirds of them 0.24-0.35. P4's learned policies at chunks 8-32 "
-        "score 0.18-0.51 above the lookup (paired); single-action ones 0.18-0.29 below it.",
+        "VINN-style lookup in the 1000 demos, 100 test states, score 0.35 / 0.43 / 0.52 / 0.45 "
+        "at chunk 1 / 8 / 16 / 32; in disjoint thirds of them 0.21-0.31. On the validation "
+        "states P4's learned policies at chunks 8-32 scored 0.18-0.51 above the lookup (paired); "
+        "single-action ones 0.18-0.29 below it.",
         ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",
          "python -m minipusht knn --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** at chunks 8-32, reversed at chunk 1 (where learned policies fail); far "
-        "from the paper's ~0 on this easier task",
+        "from the paper's ~0 on this easier task (the comparison with P4 on the validation "
+        "states until P4 is rerun)",
         ("minipusht/results/knn.csv", "minipusht/results/knn_versus_learned.csv"),
         f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
     ),
@@ -260,14 +270,15 @@ CLAIMS = [
     ),
     Claim(
         "P5", "dataset quality: GCPs stay above regression, though they lose more",
-        "200 demos per expert style, 3 seeds, score: flow and MIP above regression on every "
-        "style (delayed expert: regression 0.634, MIP 0.778, flow 0.861). The delayed data "
-        "cost regression most (-0.245), MIP -0.189, flow -0.098 (both losses smaller than "
-        "regression's, paired); the noisy data cost nobody. In success (the paper's metric, on "
-        "Tool-Hang) MIP is above regression on every style, flow only on the delayed data.",
+        "200 demos per expert style, 3 seeds, 100 test states, score: flow and MIP above "
+        "regression on the noisy and delayed data (delayed: regression 0.609, MIP 0.787, flow "
+        "0.846), flow also on the deterministic (MIP +0.080 [-0.003, +0.162], level). The delayed "
+        "data cost regression most (-0.265), MIP -0.167, flow -0.107 (both smaller, paired). In "
+        "success (the paper's metric) MIP is above regression on every style.",
         ("python -m minipusht quality --seeds 0 1 2 --out minipusht/results",),
-        "**partly**: GCPs above regression at every quality (reproduced); they lose less, not "
-        "more (not reproduced)",
+        "**partly**: GCPs above regression on the worse data (on the good data flow in score, MIP "
+        "in success; on the validation states both on every style); they lose less, not more "
+        "(not reproduced)",
         ("minipusht/results/quality.csv",), f"{PUSHT}#p5-dataset-quality-quality",
     ),
     Claim(
@@ -283,14 +294,15 @@ CLAIMS = [
         "S1", "at 2 steps MIP matches or beats shortcut policies distilled from a flow (CTM, LMD; "
         "Tool-Hang average MIP 0.64-0.88, CTM 0.26-0.37, LMD 0.52) in about half CTM's time",
         "Toy tasks, 3 seeds, 2 NFE, L2: MIP 0.042 / 0.146 / 0.020 against CTM 0.138 / 0.443 / "
-        "0.207, LMD and MeanFlow higher still. Push-T, recipe's network, 3 seeds, score at 2 "
-        "calls: MIP 0.972, LMD 0.867 (-0.105 [-0.140, -0.070]), CTM 0.712, MeanFlow 0.701, flow "
-        "0.767; flow at 9 steps 0.963 (level). CTM end to end 2.25x MIP's training time (bench).",
+        "0.207, LMD and MeanFlow higher still. Push-T, recipe's network, 3 seeds, test states, "
+        "score at 2 calls: MIP 0.976, LMD 0.861 (-0.116 [-0.142, -0.090]), MeanFlow 0.719, CTM "
+        "0.711, flow 0.738; flow at 9 steps 0.955 (level). CTM end to end 2.25x MIP's training "
+        "time (bench).",
         ("python -m toyexp --shortcuts --jobs 1",
          "python -m toyexp.population --shortcuts --out toyexp/results",
          "python -m minipusht shortcuts --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** on the toy tasks and on Push-T (every shortcut policy below MIP, paired)",
-        ("toyexp/results/shortcuts/shortcuts.csv", "minipusht/results/shortcuts.csv"),
+        ("toyexp/results/shortcuts/shortcuts.csv", "minipusht/results/shortcuts.csv", PUSHT),
         f"{PUSHT}#s1-mip-against-few-step-shortcut-policies-shortcuts",
     ),
 ]  # fmt: skip
