@@ -17,7 +17,16 @@ from pathlib import Path
 import pytest
 
 from toyexp.plumbing import checks, claims, claims_check, records
-from toyexp.plumbing.checks import Cell, Check, Count, Lowest, Rerun, compare_csv, where
+from toyexp.plumbing.checks import (
+    Cell,
+    Check,
+    Count,
+    Level,
+    Lowest,
+    Rerun,
+    compare_csv,
+    where,
+)
 from toyexp.plumbing.checks_list import CHECKS
 from toyexp.plumbing.claims_list import CLAIMS
 
@@ -217,6 +226,20 @@ def test_predicates_on_a_table():
     assert Count("t", where(g=(1, 2)), "==", 4).failure(read) == ""
     assert Lowest("t", "y", "o", "a", ("a", "b"), ("g",), 1).failure(read) == ""
     assert Lowest("t", "y", "o", "a", ("a", "b"), ("g",), 2).failure(read)
+
+
+def test_level_is_within_the_seed_spread_of_the_lowest():
+    """b is lower than a in group 1 by 0.2: level when the stds add to 0.2 or more, not below."""
+
+    def table(std):
+        return [{"o": "a", "g": "1", "y_mean": "0.5", "y_std": std},
+                {"o": "b", "g": "1", "y_mean": "0.3", "y_std": "0.1"},
+                {"o": "a", "g": "2", "y_mean": "0.1", "y_std": "0.0"},
+                {"o": "b", "g": "2", "y_mean": "0.4", "y_std": "0.0"}]  # fmt: skip
+
+    level = Level("t", "y", "o", "a", ("a", "b"), ("g",))
+    assert level.failure(lambda path: table("0.1")) == ""
+    assert level.failure(lambda path: table("0.05")) == "b lower in 1"
 
 
 def test_read_machine_round_trip(tmp_path):

@@ -155,7 +155,43 @@ class Lowest:
         return "" if wins >= self.at_least else f"lowest in {wins} of {len(grouped)} groups"
 
 
-Predicate = Cell | Count | Lowest
+@dataclass(frozen=True)
+class Level:
+    """In every group of ``file`` (a summary table) by ``groups``, the row whose ``by`` is
+    ``label`` is level with the lowest of the rows whose ``by`` is one of ``among``: its
+    ``{column}_mean`` exceeds the lowest one by at most the two rows' ``{column}_std`` added,
+    i.e. no method is lower than ``label`` by more than the seeds scatter."""
+
+    file: str
+    column: str
+    by: str
+    label: str
+    among: tuple[str, ...]
+    groups: tuple[str, ...]
+
+    def text(self) -> str:
+        return (f"{Path(self.file).name}: {self.by}={self.label} within the seed spread of the "
+                f"lowest {self.column} in every group by {', '.join(self.groups)}")  # fmt: skip
+
+    def failure(self, read: Read) -> str:
+        grouped: dict[tuple, dict[str, tuple[float, float]]] = {}
+        for row in read(self.file):
+            if row[self.by] in self.among:
+                key = tuple(row[g] for g in self.groups)
+                stats = (float(row[f"{self.column}_mean"]), float(row[f"{self.column}_std"]))
+                grouped.setdefault(key, {})[row[self.by]] = stats
+        apart = []
+        for key, rows in grouped.items():
+            if self.label not in rows:
+                continue
+            best = min(rows, key=lambda name: rows[name][0])
+            (mean, std), (low, low_std) = rows[self.label], rows[best]
+            if mean - low > std + low_std:
+                apart.append(f"{best} lower in {'/'.join(key)}")
+        return "; ".join(apart)
+
+
+Predicate = Cell | Count | Lowest | Level
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ it includes it); a toy statement is a bound that separates the outcomes the clai
 distinguishes, its reason beside it.
 """
 
-from toyexp.plumbing.checks import Cell, Check, Count, Lowest, Rerun, where
+from toyexp.plumbing.checks import Cell, Check, Count, Level, Lowest, Rerun, where
 
 TOY = "toyexp/results"
 PUSHT = "minipusht/results"
@@ -175,13 +175,13 @@ CHECKS = {
         paired("off_manifold", "level", label="residual_regression", value="validation_mse"),
         paired("off_manifold", "worse", label="residual_regression", value="score"),
     ), "minutes"),
-    "A3": Check((Rerun("python -m toyexp --full --sequential --task reconstruction:report "
-                       "--jobs 1 --out {out}", (f"{TOY}/full/reconstruction-report_*.csv",),
-                       f"{TOY}/full/run.txt"),), (
-        Lowest(f"{TOY}/full/reconstruction-report_summary.csv", "l2_mean", "objective",
-               "regression", ("regression", "flow@9", "flow@9:zero",
-                              "straight_flow[toy_code]@9", "mip", "mip@1"),
-               ("cond", "loss"), 3),
+    "A3": Check((Rerun("python -m toyexp --full --task reconstruction:report --jobs 1 --out {out}",
+                       (f"{TOY}/full/reconstruction-report_*.csv",), f"{TOY}/full/run.txt"),), (
+        # level: regression within the seed spread of the lowest in every setting; the earlier
+        # trainer's "regression lowest in 3 of 4" rested on one seed
+        Level(f"{TOY}/full/reconstruction-report_summary.csv", "l2", "objective", "regression",
+              ("regression", "flow@9", "flow@9:zero", "straight_flow[toy_code]@9", "mip", "mip@1"),
+              ("cond", "loss")),
     ), "tens of minutes", note="the reconstruction half; the off-subspace half is the rest of "
        "--full, whose wall time is in toyexp/results/README.md"),
     "A4": Check((study("stabilise"),), (

@@ -178,12 +178,15 @@ CLAIMS = [
     Claim(
         "A3", "toys (authors' report): regression lowest reconstruction error; flow family lower "
         "off-subspace error",
-        "`--full`, 3 seeds: regression has the lowest reconstruction L2 (0.0045) in 3 of 4 "
-        "settings; on the geometric metrics MIP or the toy code's SF is lowest, flow matching "
-        "never.",
-        ("python -m toyexp --full --sequential",),
-        "**reproduced** (reconstruction); **partly** (off-subspace: MIP and SF, not flow)",
-        ("toyexp/results/README.md",), TOY, "tutorial/03_manifold_adherence.ipynb",
+        "`--full`, 3 seeds: in every setting regression's reconstruction L2 is within the seed "
+        "spread of the lowest (FiLM L2: 0.0192 ± 0.0255, its seeds 0.0029 / 0.0060 / 0.0486; "
+        "toy-code SF 0.0180 ± 0.0034); MIP lowest off the subspace in 3 of 4 settings, "
+        "regression on the boundary in 2; flow matching never lowest.",
+        ("python -m toyexp --full --jobs 1",),
+        "**level** (reconstruction: three seeds cannot rank; the earlier run's regression lead "
+        "rested on one seed); **partly** (off-subspace: MIP, not flow)",
+        ("toyexp/results/README.md", "toyexp/results/full/reconstruction-report_runs.csv"), TOY,
+        "tutorial/03_manifold_adherence.ipynb",
     ),
     Claim(
         "A4", "noise stabilises iteration: RR brittle, MIP corrects",
