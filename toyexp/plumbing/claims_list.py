@@ -85,11 +85,11 @@ CLAIMS = [
     Claim(
         "M2", "the flow-over-regression gap persists on a z = 0 relabelling (0.78 vs 0.58 -> "
         "0.72 vs 0.64)",
-        "z = 0 flows relabel 200 demos (59-80% of rollouts succeed), 3 seeds, score: flow - "
-        "regression +0.080 [+0.060, +0.099] on the expert's data, +0.041 [-0.009, +0.090] on "
-        "the relabelled (MIP - regression +0.026 [-0.024, +0.075]); every policy loses on the "
-        "relabelled data.",
-        ("python -m minipusht deterministic --seeds 0 1 2 --jobs 2 --out minipusht/results",),
+        "z = 0 flows relabel 200 demos (59-81% of rollouts succeed), 3 seeds, 100 test states, "
+        "score: flow - regression +0.079 [+0.012, +0.146] on the expert's data, +0.051 "
+        "[-0.070, +0.171] on the relabelled (MIP - regression +0.018 [-0.002, +0.039]); every "
+        "policy loses on the relabelled data.",
+        ("python -m minipusht deterministic --seeds 0 1 2 --jobs 1 --out minipusht/results",),
         "**partly**: the gap shrinks as in the paper and is no longer distinguishable from 0",
         ("minipusht/results/deterministic.csv",),
         f"{PUSHT}#m2-a-deterministic-relabelling-deterministic",
