@@ -18,6 +18,7 @@ import shlex
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from toyexp.plumbing import records
 
@@ -129,9 +130,9 @@ class Count:
 
 
 @dataclass(frozen=True)
-class Lowest:
-    """In at least ``at_least`` of the groups of ``file`` by ``groups``, the row whose ``by`` is
-    ``label`` has the lowest ``column`` of the rows whose ``by`` is one of ``among``."""
+class _Among:
+    """The rows of ``file`` whose ``by`` is one of ``among``, compared within each group by
+    ``groups``: where the row whose ``by`` is ``label`` stands on ``column``."""
 
     file: str
     column: str
@@ -139,6 +140,21 @@ class Lowest:
     label: str
     among: tuple[str, ...]
     groups: tuple[str, ...]
+
+    def grouped(self, read: Read, value: Callable[[dict], Any]) -> dict[tuple, dict[str, Any]]:
+        """``{group key: {row[by]: value(row)}}``."""
+        out: dict[tuple, dict[str, Any]] = {}
+        for row in read(self.file):
+            if row[self.by] in self.among:
+                out.setdefault(tuple(row[g] for g in self.groups), {})[row[self.by]] = value(row)
+        return out
+
+
+@dataclass(frozen=True)
+class Lowest(_Among):
+    """In at least ``at_least`` of the groups of ``file`` by ``groups``, the row whose ``by`` is
+    ``label`` has the lowest ``column`` of the rows whose ``by`` is one of ``among``."""
+
     at_least: int
 
     def text(self) -> str:
@@ -146,40 +162,25 @@ class Lowest:
                 f"in >= {self.at_least} groups by {', '.join(self.groups)}")  # fmt: skip
 
     def failure(self, read: Read) -> str:
-        grouped: dict[tuple, dict[str, float]] = {}
-        for row in read(self.file):
-            if row[self.by] in self.among:
-                key = tuple(row[g] for g in self.groups)
-                grouped.setdefault(key, {})[row[self.by]] = float(row[self.column])
+        grouped = self.grouped(read, lambda row: float(row[self.column]))
         wins = sum(min(g, key=g.get) == self.label for g in grouped.values() if self.label in g)
         return "" if wins >= self.at_least else f"lowest in {wins} of {len(grouped)} groups"
 
 
 @dataclass(frozen=True)
-class Level:
+class Level(_Among):
     """In every group of ``file`` (a summary table) by ``groups``, the row whose ``by`` is
     ``label`` is level with the lowest of the rows whose ``by`` is one of ``among``: its
     ``{column}_mean`` exceeds the lowest one by at most the two rows' ``{column}_std`` added,
     i.e. no method is lower than ``label`` by more than the seeds scatter."""
-
-    file: str
-    column: str
-    by: str
-    label: str
-    among: tuple[str, ...]
-    groups: tuple[str, ...]
 
     def text(self) -> str:
         return (f"{Path(self.file).name}: {self.by}={self.label} within the seed spread of the "
                 f"lowest {self.column} in every group by {', '.join(self.groups)}")  # fmt: skip
 
     def failure(self, read: Read) -> str:
-        grouped: dict[tuple, dict[str, tuple[float, float]]] = {}
-        for row in read(self.file):
-            if row[self.by] in self.among:
-                key = tuple(row[g] for g in self.groups)
-                stats = (float(row[f"{self.column}_mean"]), float(row[f"{self.column}_std"]))
-                grouped.setdefault(key, {})[row[self.by]] = stats
+        grouped = self.grouped(read, lambda row: (float(row[f"{self.column}_mean"]),
+                                                  float(row[f"{self.column}_std"])))  # fmt: skip
         apart = []
         for key, rows in grouped.items():
             if self.label not in rows:
