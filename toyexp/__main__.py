@@ -210,7 +210,7 @@ def execute(
 
 def _received(result: dict) -> dict:
     """A worker's result with its predictions back as torch tensors (they travel as numpy
-    arrays, ``runner.run_group_portable``): converted once, here, for everything after."""
+    arrays, ``runner.run_indexed_group``): converted once, here, for everything after."""
     preds = {label: {k: None if v is None else torch.from_numpy(v) for k, v in p.items()}
              for label, p in result["preds"].items()}  # fmt: skip
     return result | {"preds": preds}

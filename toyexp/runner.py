@@ -378,21 +378,16 @@ def network_groups(jobs: list[Job], batch_seeds: bool = True) -> list[tuple[Job,
     return sorted((tuple(g) for g in groups.values()), key=lambda g: -sum(j.cost for j in g))
 
 
-def run_group_portable(group: tuple[Job, ...]) -> list[dict]:
-    """One unit of ``network_groups`` (``run_seeds``, or ``run_job`` for a single job), with
-    predictions as numpy arrays, cheap to send between processes (a module function, not one
-    of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
+def run_indexed_group(item: tuple[int, tuple[Job, ...]]) -> tuple[int, list[dict]]:
+    """``(index, results)`` for the item ``(index, group)``, a unit of ``network_groups``
+    (``run_seeds``, or ``run_job`` for a single job) whose results may come back in any order,
+    with predictions as numpy arrays, cheap to send between processes (a module function, not
+    one of ``__main__``: spawned workers cannot import a package's ``__main__``)."""
+    index, group = item
     results = run_seeds(group) if len(group) > 1 else [run_job(group[0])]
     for result in results:
         result["preds"] = {
             label: {k: None if v is None else v.numpy() for k, v in p.items()}
             for label, p in result["preds"].items()
         }
-    return results
-
-
-def run_indexed_group(item: tuple[int, tuple[Job, ...]]) -> tuple[int, list[dict]]:
-    """``(index, run_group_portable(group))`` for the item ``(index, group)``: a worker's unit
-    when results may come back in any order (a module function for the reason above)."""
-    index, group = item
-    return index, run_group_portable(group)
+    return index, results

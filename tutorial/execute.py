@@ -16,6 +16,21 @@ from pathlib import Path
 from tutorial.checks import QUICK_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
+#: what ``execute`` returns when the kernel died
+KERNEL_DIED = "the kernel died"
+
+
+def read(path: str):
+    """The notebook at ``path``; ``ValueError`` with one line if it cannot be read."""
+    import nbformat
+
+    try:
+        return nbformat.read(path, as_version=4)
+    except FileNotFoundError:
+        raise ValueError(f"no such notebook: {path}") from None
+    except (OSError, ValueError, nbformat.reader.NotJSONError) as exc:
+        reason = " ".join(str(exc).split())[:200]
+        raise ValueError(f"cannot read {path} as a notebook: {reason}") from None
 
 
 def kernel_env(**extra: str) -> dict[str, str]:
@@ -65,5 +80,5 @@ def execute(
     except CellTimeoutError:
         return f"the notebook did not finish within {timeout:g} s"
     except DeadKernelError:
-        return "the kernel died"
+        return KERNEL_DIED
     return None

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tutorial.checks import LOG_ENV, STRICT_ENV
-from tutorial.execute import execute, kernel_env
+from tutorial.execute import KERNEL_DIED, execute, kernel_env, read
 
 #: an exercise is a call ``run(check_x, ...)`` (``run(module.check_x, ...)`` too)
 EXERCISE = re.compile(r"\brun\(\s*(?:\w+\.)*(check_\w+)")
@@ -66,19 +66,6 @@ def exercises(nb) -> dict[str, int]:
     return found
 
 
-def read(path: str):
-    """The notebook at ``path``; ``ValueError`` with one line if it cannot be read."""
-    import nbformat
-
-    try:
-        return nbformat.read(path, as_version=4)
-    except FileNotFoundError:
-        raise ValueError(f"no such notebook: {path}") from None
-    except (OSError, ValueError, nbformat.reader.NotJSONError) as exc:
-        reason = " ".join(str(exc).split())[:200]
-        raise ValueError(f"cannot read {path} as a notebook: {reason}") from None
-
-
 def _records(log: Path) -> dict[str, tuple[str, str]]:
     out = {}
     if log.exists():
@@ -102,7 +89,7 @@ def grade(path: str, nb, timeout: float = DEFAULT_TIMEOUT) -> Grade:
         stopped = execute(path, nb, env, timeout, on_cell=ran.__setitem__)
         records = _records(log)
     why = stopped or "the notebook's execution stopped before its check cell"
-    if stopped == "the kernel died":
+    if stopped == KERNEL_DIED:
         why = "the kernel died before its check cell ran"
     for name, index in names.items():
         if name in records:

@@ -28,8 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from tutorial.execute import ROOT, execute, kernel_env
-from tutorial.grade import read
+from tutorial.execute import ROOT, execute, kernel_env, read
 
 #: the last cell appended to each notebook: the kernel's own and its children's CPU seconds
 RUSAGE_CELL = (

@@ -135,6 +135,16 @@ AVX2_KERNELS = {
 _ISA_ORDER = ("DEFAULT", "AVX2", "AVX512")
 
 
+def _isa(name: str | None) -> str | None:
+    """One of ``_ISA_ORDER`` for a name torch, oneDNN or MKL uses (``AVX512_BF16``,
+    ``avx512_core``, ``AVX2_VNNI``, ``default``, ...); None for none or an unknown one."""
+    name = (name or "").upper()
+    for isa in reversed(_ISA_ORDER):
+        if name.startswith(isa):
+            return isa
+    return None
+
+
 def native_isa() -> str:
     """The widest of ``DEFAULT``, ``AVX2``, ``AVX512`` that this CPU's flags offer (Linux;
     elsewhere torch's own detection, which the ATen cap may lower)."""
@@ -148,29 +158,25 @@ def native_isa() -> str:
         return "AVX512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "DEFAULT"
     import torch
 
-    return str(torch.backends.cpu.get_cpu_capability()).upper()
+    return _isa(torch.backends.cpu.get_cpu_capability()) or "DEFAULT"
 
 
-def kernel_isa() -> str:
-    """The instruction set the numeric kernels run with: the CPU's own, lowered by each
-    library's cap (``AVX2_KERNELS`` names them). One name when torch, oneDNN and MKL agree
-    (``AVX2`` on an AVX2 CPU, or on an AVX-512 CPU under all three caps), else each one's."""
+def kernel_isa(native: str | None = None) -> str:
+    """The instruction set the numeric kernels run with: the CPU's own (``native``, default
+    ``native_isa()``), lowered by each library's cap (``AVX2_KERNELS`` names them). One name
+    when torch, oneDNN and MKL agree (``AVX2`` on an AVX2 CPU, or on an AVX-512 CPU under all
+    three caps), else each one's."""
     import os
 
     import torch
 
-    native = native_isa()
-    rank = _ISA_ORDER.index
+    native = native or native_isa()
 
     def capped(cap: str | None) -> str:
-        cap = (cap or "").upper().replace("AVX512_CORE", "AVX512").replace("AVX2_VNNI", "AVX2")
-        cap = "AVX512" if cap.startswith("AVX512") else cap
-        return min(native, cap, key=rank) if cap in _ISA_ORDER else native
+        return min(native, _isa(cap) or native, key=_ISA_ORDER.index)
 
-    torch_isa = str(torch.backends.cpu.get_cpu_capability()).upper()
-    torch_isa = "AVX512" if torch_isa.startswith("AVX512") else torch_isa
     paths = {
-        "torch": torch_isa if torch_isa in _ISA_ORDER else native,
+        "torch": _isa(torch.backends.cpu.get_cpu_capability()) or native,
         "oneDNN": capped(
             os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA")
         ),
@@ -199,11 +205,12 @@ def machine() -> dict[str, str | int]:
         pymunk = metadata.version("pymunk")
     except metadata.PackageNotFoundError:
         pymunk = "not installed"
+    native = native_isa()
     return {
         "cpu": cpu_model(),
-        "cpu_isa": native_isa(),  # what the CPU offers, whatever the caps below
+        "cpu_isa": native,  # what the CPU offers, whatever the caps below
         "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
-        "kernel_isa": kernel_isa(),
+        "kernel_isa": kernel_isa(native),
         "torch_threads": int(torch.get_num_threads()),
         "python": platform.python_version(),
         "torch": str(torch.__version__),  # a str subclass, which weights-only loading refuses
