@@ -85,3 +85,53 @@ def test_a_signal_stops_every_worker_and_a_rerun_resumes(tmp_path, signum):
     started = {int(i) for i in out.splitlines()[0].split()[1:]}
     assert started == set(range(TASKS)) - done_before
     assert markers(tmp_path) == set(range(TASKS))
+
+
+STOP_TWICE = """
+import os, signal, sys, time
+from multiprocessing import util
+from toyexp.plumbing import sweep
+
+def clean_up():  # a finalizer, like a semaphore's unlink-then-unregister
+    os.kill(os.getpid(), signal.SIGTERM)  # the parent's second SIGTERM, mid-clean-up
+    time.sleep(0.2)  # the handler would run here if it were not ignored
+    print("clean-up finished", flush=True)
+
+sweep._worker_init()
+util.Finalize(None, clean_up, exitpriority=0)
+os.kill(os.getpid(), signal.SIGTERM)
+time.sleep(5)
+print("not stopped", flush=True)
+"""
+
+
+def test_a_second_sigterm_does_not_cut_a_workers_clean_up_short():
+    """The CI failure this guards against: SIGTERM re-entered ``_worker_stop`` between a
+    semaphore's unlink and its unregister, and the resource tracker warned at exit."""
+    env = os.environ | {"PYTHONPATH": str(DRIVER.parent.parent)}
+    done = subprocess.run([sys.executable, "-c", STOP_TWICE], capture_output=True, text=True,
+                          env=env, timeout=30)  # fmt: skip
+    assert done.returncode == 128 + signal.SIGTERM, done.stderr
+    assert done.stdout.splitlines() == ["clean-up finished"]
+
+
+class FakeWorker:
+    def __init__(self, pid: int):
+        self.pid, self.signals = pid, 0
+
+    def is_alive(self) -> bool:
+        return True
+
+    def terminate(self) -> None:
+        self.signals += 1
+
+
+def test_a_sweep_tells_each_worker_to_stop_once():
+    """The signal handler, the sweep's clean-up and ``cli.guard`` each call ``terminate``."""
+    from toyexp.plumbing import sweep
+
+    workers = [FakeWorker(11), FakeWorker(12)]
+    active = sweep._Sweep(total=4, processes=workers)
+    for _ in range(3):
+        active.terminate()
+    assert [w.signals for w in workers] == [1, 1]

@@ -71,6 +71,7 @@ class _Sweep:
     futures: list[Future] = field(default_factory=list)
     processes: list = field(default_factory=list)
     finished: int = 0  # in this process: tasks returned
+    told: set = field(default_factory=set)  # pids already sent SIGTERM
 
     def done(self) -> int:
         if not self.futures:
@@ -79,12 +80,17 @@ class _Sweep:
 
     def terminate(self) -> None:
         """Ask every worker of our own pool to stop (SIGTERM; the pool then fails the tasks
-        left), or cancel the pending tasks of another executor; never blocks (signal-safe)."""
+        left), or cancel the pending tasks of another executor; never blocks (signal-safe).
+
+        Each worker is told once: the handler, the sweep's own clean-up and ``cli.guard`` all
+        call this, and a second SIGTERM landing inside a worker's clean-up would cut it short
+        (a semaphore unlinked but never unregistered: the resource tracker warns at exit)."""
         if not self.processes:
             for f in self.futures:
                 f.cancel()
         for process in self.processes:
-            if process.is_alive():
+            if process.pid not in self.told and process.is_alive():
+                self.told.add(process.pid)
                 process.terminate()
 
     def stop(self) -> None:
@@ -124,7 +130,9 @@ def stop_all() -> None:
 def _worker_stop(signum: int, frame: Any) -> None:
     """A worker told to stop: delete its partial file, release the semaphores it made (tqdm's
     lock, say: else the resource tracker warns about them at exit), exit at once (no
-    traceback, no next task)."""
+    traceback, no next task). Further SIGTERMs are ignored first: one arriving mid-clean-up
+    would re-enter here and exit before the interrupted finalizer finished."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     files.remove_partial()
     multiprocessing.util._run_finalizers(0)  # what a normal exit runs; os._exit would not
     os._exit(128 + signum)
