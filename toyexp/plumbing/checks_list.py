@@ -211,11 +211,8 @@ CHECKS = {
         Cell(f"{PUSHT}/knn_versus_learned.csv", where(value="score", horizon=1), "verdict",
              "==", "worse"),
     ), "minutes", note="the lookup rerun; the learned policies' rows are P4's committed ones"),
-    # Until every chunk-length policy ships, the check reports which would have to train.
     "P4": Check((study("chunk"),), (
-        Cell(f"{PUSHT}/chunk_paired.csv", where(value="success", comparison=SPREADS), "verdict",
-             "==", "better"),
-        Cell(f"{PUSHT}/chunk_paired.csv", where(value="score", comparison=SPREADS[0]),
+        Cell(f"{PUSHT}/chunk_paired.csv", where(value=("success", "score"), comparison=SPREADS),
              "verdict", "==", "better"),
     ), "minutes"),
     "P5": Check((study("quality"),), (

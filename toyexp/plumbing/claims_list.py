@@ -248,26 +248,26 @@ CLAIMS = [
         "P3", "a nearest-neighbour policy is far worse (Tool-Hang: 0 / 4 / 12 / 2 % at chunk 1 / "
         "8 / 16 / 32)",
         "VINN-style lookup in the 1000 demos, 100 test states, score 0.35 / 0.43 / 0.52 / 0.45 "
-        "at chunk 1 / 8 / 16 / 32; in disjoint thirds of them 0.21-0.31. On the validation "
-        "states P4's learned policies at chunks 8-32 scored 0.18-0.51 above the lookup (paired); "
-        "single-action ones 0.18-0.29 below it.",
-        ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",
+        "at chunk 1 / 8 / 16 / 32; in disjoint thirds of them 0.21-0.31. On the same states P4's "
+        "learned policies at chunks 8-32 scored 0.16-0.55 above the lookup (paired); "
+        "single-action ones 0.11-0.24 below it.",
+        ("python -m minipusht chunk --seeds 0 1 2 --out minipusht/results",
          "python -m minipusht knn --seeds 0 1 2 --out minipusht/results"),
         "**reproduced** at chunks 8-32, reversed at chunk 1 (where learned policies fail); far "
-        "from the paper's ~0 on this easier task (the comparison with P4 on the validation "
-        "states until P4 is rerun)",
+        "from the paper's ~0 on this easier task",
         ("minipusht/results/knn.csv", "minipusht/results/knn_versus_learned.csv"),
         f"{PUSHT}#p3-a-nearest-neighbour-policy-knn",
     ),
     Claim(
         "P4", "chunk length matters more than the objective",
-        "Chunks 1 / 8 / 16 / 32, 3 seeds, success: regression 0.00 / 0.75 / 0.58 / 0.15, flow "
-        "0.00 / 0.80 / 0.65 / 0.15, MIP 0.00 / 0.81 / 0.88 / 0.29. Spread over chunk lengths "
-        "minus spread over objectives: +0.668 [+0.572, +0.764] in success, +0.703 in score; "
-        "over chunks 8-32 only, +0.422 [+0.140, +0.705] in success, level in score.",
-        ("python -m minipusht chunk --seeds 0 1 2 --jobs 2 --out minipusht/results",),
-        "**reproduced** (in success at every length range; in score only with the single "
-        "action); MIP matches flow at 16-32 but is below it at 1-8",
+        "Chunks 1 / 8 / 16 / 32, 3 seeds, 100 test states, success: regression 0.00 / 0.71 / "
+        "0.54 / 0.11, flow 0.00 / 0.74 / 0.57 / 0.16, MIP 0.00 / 0.79 / 0.84 / 0.24. Spread over "
+        "chunk lengths minus spread over objectives: +0.636 [+0.518, +0.753] in success, +0.681 "
+        "[+0.588, +0.774] in score; over chunks 8-32 only, +0.421 [+0.315, +0.528] in success, "
+        "+0.149 [+0.099, +0.200] in score.",
+        ("python -m minipusht chunk --seeds 0 1 2 --out minipusht/results",),
+        "**reproduced** in success and score, with or without the single action; MIP is level "
+        "with flow at 8-32 but below it at 1",
         ("minipusht/results/chunk.csv", "minipusht/results/chunk_paired.csv"),
         f"{PUSHT}#p4-chunk-length-chunk",
     ),
