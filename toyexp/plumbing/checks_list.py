@@ -220,8 +220,12 @@ CHECKS = {
                value="score", comparison="minus regression", style=("noisy", "delayed")),
         paired("quality", "better", objective="mip", baseline="regression", value="success",
                comparison="minus regression"),
-        paired("quality", "better", objective=("flow", "mip"), value="cost", style="delayed",
-               of="score"),
+        # "they lose less": flow's smaller loss holds on both kernel paths, MIP's only on AVX2
+        # (level on AVX-512), so the verdict claims for MIP only that it does not lose more
+        paired("quality", "better", objective="flow", value="cost", style="delayed", of="score"),
+        Cell(f"{PUSHT}/quality_paired.csv",
+             where(objective="mip", value="cost", style="delayed", of="score"), "verdict", "!=",
+             "worse"),
     ), "minutes"),
     "D1": Check((study("diversity"),), (
         paired("diversity", "level", value="route_entropy_bits"),
