@@ -139,10 +139,16 @@ def _zoo(args: argparse.Namespace) -> None:
                 if t is None
                 else f"cached  {t / 60:5.1f} min  {e.label}"
             )
+        beyond = [label for s in names if studies.get(s).untrained
+                  for seed in args.seeds for label in studies.get(s).untrained(seed)]  # fmt: skip
+        for label in beyond:
+            print(f"missing            {label} (trained by the study, not the zoo)")
         done = [t for t in seconds if t is not None]
         hours = sum(done) / 3600
-        print(f"{len(done)} cached, {len(entries) - len(done)} missing; the cached ones record "
-              f"{hours:.1f} h of training (each timed beside the jobs running then)")  # fmt: skip
+        print(
+            f"{len(done)} cached, {len(entries) + len(beyond) - len(done)} missing; the cached "
+            f"ones record {hours:.1f} h of training (each timed beside the jobs running then)"
+        )
         return
     _threads(args)
     zoo.prepare(

@@ -576,6 +576,30 @@ def test_zoo_list_reports_each_recorded_training_time_and_their_total(
     assert total.startswith("5 cached, 5 missing") and "record 5.0 h of training" in total
 
 
+def test_zoo_list_counts_the_policies_a_study_trains_beyond_the_zoo(tmp_path, monkeypatch, capsys):
+    """M2 trains its relabelled-data policies itself (they do not ship): without them cached,
+    ``zoo --list`` (which the claims check reads before a cheap rerun) must call them missing,
+    not report the study as fully trained; cached, they are not listed."""
+    from minipusht.__main__ import main
+    from minipusht.studies import deterministic
+
+    monkeypatch.setattr(zoo, "is_cached", lambda e: True)  # every zoo policy of the study
+    monkeypatch.setattr(zoo, "train_seconds", lambda e: 60.0)
+    monkeypatch.setattr(deterministic, "relabelled_path", lambda seed: tmp_path / f"{seed}.npz")
+    main(["zoo", "--study", "deterministic", "--seeds", "0", "--list"])
+    lines = capsys.readouterr().out.splitlines()
+    missing = [line for line in lines if line.startswith("missing")]
+    assert len(missing) == 3 and all("relabelled by flow seed 0" in line for line in missing)
+    assert lines[-1].startswith("7 cached, 3 missing")
+    (tmp_path / "0.npz").touch()  # the relabelled data, and (is_cached) its policies, cached
+    monkeypatch.setattr(deterministic, "relabelled_entries", lambda seed, progress: [
+        zoo.entry(o, seed, str(tmp_path / "0.npz")) for o in zoo.CORE])  # fmt: skip
+    main(["zoo", "--study", "deterministic", "--seeds", "0", "--list"])
+    lines = capsys.readouterr().out.splitlines()
+    assert not [line for line in lines if line.startswith("missing")]
+    assert lines[-1].startswith("7 cached, 0 missing")
+
+
 def test_zoo_checksums_a_dataset_once_until_its_file_changes(tmp_path, monkeypatch):
     """Listing many entries of one dataset loads and verifies it once; the same path rewritten
     with other demonstrations gives the new checksum, not the remembered one."""

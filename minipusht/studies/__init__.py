@@ -88,7 +88,10 @@ class Study:
     and figures to ``common.out_dir(name, out_dir)`` and returns its rows; ``episodes=None``
     declares a study that runs no closed-loop episodes, so it gets no ``--episodes``.
     ``needs(seed)`` lists the zoo entries of one training seed (None: it trains its own runs,
-    inside its own tasks, so it gets no ``--scheduler`` either)."""
+    inside its own tasks, so it gets no ``--scheduler`` either). ``untrained(seed)`` names what
+    else the study would train for that seed, beyond the zoo, because it is neither shipped nor
+    cached (e.g. policies on data the study makes first); ``zoo --list`` lists it as missing.
+    """
 
     name: str
     summary: str  # its line in ``--help``
@@ -96,6 +99,7 @@ class Study:
     claims: tuple[str, ...] = ()
     paper: Mapping = field(default_factory=dict)  # the paper's numbers it compares with
     needs: Callable[[int], list] | None = None
+    untrained: Callable[[int], list[str]] | None = None
     description: str | None = None  # ``--help``'s description, when not the default one
     seeds: tuple[int, ...] = (0,)
     jobs: int = 2

@@ -97,6 +97,16 @@ def relabelled_entries(seed: int, progress: bool = True) -> list[zoo.Entry]:
     return [zoo.entry(o, seed, str(path)) for o in zoo.CORE]
 
 
+def untrained(seed: int) -> list[str]:
+    """The policies on seed ``seed``'s relabelled data that are not cached (they do not ship:
+    the study relabels, then trains them), as labels; all three when the data is not cached."""
+    path = relabelled_path(seed)
+    if not path.exists():
+        return [f"{o} (relabelled by flow seed {seed}; data not cached) seed {seed}"
+                for o in zoo.CORE]  # fmt: skip
+    return [e.label for e in relabelled_entries(seed, progress=False) if not zoo.is_cached(e)]
+
+
 def key(e: zoo.Entry) -> dict:
     """``data`` (original, multimodal or relabelled) and ``method``."""
     which = DATA_LABELS.get(e.dataset, "relabelled")
@@ -143,5 +153,6 @@ STUDY = Study(
     claims=("M2",),
     paper=PAPER,
     needs=needs,
+    untrained=untrained,
     run=run,
 )
