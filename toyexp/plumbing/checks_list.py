@@ -120,7 +120,8 @@ CHECKS = {
         paired("deterministic", "better", method="flow", value="score", data="original"),
         paired("deterministic", "level", method=("flow", "mip"), value="score",
                data="relabelled"),
-    ), "tens of minutes"),
+    ), "tens of minutes", note="once its relabelled-data policies are cached: they do not ship, "
+       "and until the study has trained them (~1.5 h) the check reports them missing"),
     "M3": Check((study("clusters"),), (
         paired("clusters", "better", measure="separation"),
         paired("clusters", "level", measure="q_gap_in_std"),
