@@ -276,13 +276,12 @@ CLAIMS = [
         "200 demos per expert style, 3 seeds, 100 test states, score: flow and MIP above "
         "regression on the noisy and delayed data (delayed: regression 0.609, MIP 0.787, flow "
         "0.846), flow also on the deterministic (MIP +0.080 [-0.003, +0.162], level). The delayed "
-        "data cost regression most (-0.265), MIP -0.167, flow -0.107 (both smaller, paired; on "
-        "AVX-512 kernels MIP's is level, +0.100 [-0.006, +0.205]). In success (the paper's "
-        "metric) MIP is above regression on every style.",
+        "data cost regression most (-0.265), MIP -0.167, flow -0.107 (both smaller, paired). In "
+        "success (the paper's metric) MIP is above regression on every style.",
         ("python -m minipusht quality --seeds 0 1 2 --out minipusht/results",),
         "**partly**: GCPs above regression on the worse data (on the good data flow in score, MIP "
         "in success; on the validation states both on every style); they lose less (flow) or no "
-        "more (MIP), not more (not reproduced)",
+        "more (MIP: less here, level on AVX-512 kernels), not more (not reproduced)",
         ("minipusht/results/quality.csv",), f"{PUSHT}#p5-dataset-quality-quality",
     ),
     Claim(
