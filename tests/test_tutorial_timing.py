@@ -11,7 +11,8 @@ from tutorial import timing
 
 def _notebook(folder):
     cells = [
-        nbformat.v4.new_code_cell("FULL = False  # True: more\nimport time"),
+        # the FULL line below others in its cell, as in the notebooks
+        nbformat.v4.new_code_cell("import time\nFULL = False  # True: more"),
         # the kernel's working directory is the notebook's folder
         nbformat.v4.new_code_cell("open('seen.txt', 'a').write(f'{FULL} ')"),
         nbformat.v4.new_code_cell("t = time.process_time()\n"
@@ -28,7 +29,7 @@ def test_timing_runs_each_notebook_as_committed_and_with_full(tmp_path):
     out = tmp_path / "out"
     assert timing.main([str(path), "--full", "--keep", "--quiet", "--out", str(out)]) == 0
     executed = nbformat.read(out / "executed" / "tiny_full.ipynb", as_version=4)
-    assert executed.cells[0].source.startswith("FULL = True")
+    assert executed.cells[0].source.splitlines()[1] == "FULL = True  # True: more"
     assert (tmp_path / "seen.txt").read_text().split() == ["False", "True"]
     with open(out / "timing.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -38,6 +39,15 @@ def test_timing_runs_each_notebook_as_committed_and_with_full(tmp_path):
         assert float(row["wall_s"]) >= float(row["cpu_s"]) / 4  # one kernel, few threads
         assert row["errors"] == "3" and row["stopped"] == ""
     assert "cpu_capability" in (out / "run.txt").read_text()
+
+
+@pytest.mark.parametrize("name", [f"0{i}" for i in range(7)])
+def test_every_notebook_with_budgets_can_be_timed_with_full(name):
+    """Notebooks 00-06 have larger budgets behind ``FULL``: ``--full`` must reach each one."""
+    (path,) = (timing.ROOT / "tutorial").glob(f"{name}_*.ipynb")
+    nb = nbformat.read(path, as_version=4)
+    assert timing.set_full(nb)
+    assert any(line.startswith("FULL = True") for c in nb.cells for line in c.source.split("\n"))
 
 
 def test_a_notebook_without_a_full_line_is_timed_once(tmp_path):

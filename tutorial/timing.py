@@ -49,11 +49,17 @@ def default_notebooks() -> list[Path]:
 
 
 def set_full(nb) -> bool:
-    """Turn the notebook's ``FULL = False`` line into ``FULL = True``; False if it has none."""
+    """Turn the notebook's ``FULL = False`` line (a line of a code cell that starts with it,
+    wherever the line is in its cell) into ``FULL = True``; False if it has none."""
     for cell in nb.cells:
-        if cell.cell_type == "code" and cell.source.lstrip().startswith(FULL_OFF):
-            cell.source = cell.source.replace(FULL_OFF, FULL_ON, 1)
-            return True
+        if cell.cell_type != "code":
+            continue
+        lines = cell.source.split("\n")
+        for i, line in enumerate(lines):
+            if line.startswith(FULL_OFF):
+                lines[i] = FULL_ON + line[len(FULL_OFF) :]
+                cell.source = "\n".join(lines)
+                return True
     return False
 
 
