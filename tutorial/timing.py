@@ -24,6 +24,7 @@ commit and the machine.
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -39,6 +40,7 @@ RUSAGE_CELL = (
     " + _kids.ru_utime + _kids.ru_stime}))\n"
 )
 FULL_OFF, FULL_ON = "FULL = False", "FULL = True"
+FULL_LINE = re.compile(f"^{FULL_OFF}", re.MULTILINE)  # at the start of any line of a cell
 #: seconds per notebook run (06 with FULL = True retrains five Push-T policies)
 DEFAULT_TIMEOUT = 7200.0
 
@@ -52,13 +54,9 @@ def set_full(nb) -> bool:
     """Turn the notebook's ``FULL = False`` line (a line of a code cell that starts with it,
     wherever the line is in its cell) into ``FULL = True``; False if it has none."""
     for cell in nb.cells:
-        if cell.cell_type != "code":
-            continue
-        lines = cell.source.split("\n")
-        for i, line in enumerate(lines):
-            if line.startswith(FULL_OFF):
-                lines[i] = FULL_ON + line[len(FULL_OFF) :]
-                cell.source = "\n".join(lines)
+        if cell.cell_type == "code":
+            cell.source, found = FULL_LINE.subn(FULL_ON, cell.source, count=1)
+            if found:
                 return True
     return False
 
