@@ -132,22 +132,25 @@ def _zoo(args: argparse.Namespace) -> None:
     names = args.study or studies.with_zoo()
     entries = list(dict.fromkeys(e for s in names for e in studies.needs(s, tuple(args.seeds))))
     if args.list:
-        seconds = [zoo.train_seconds(e) for e in entries]
-        for e, t in zip(entries, seconds, strict=True):
+        done = {e: zoo.trained(e) for e in entries}
+        for e, record in done.items():
             print(
                 f"missing            {e.label}"
-                if t is None
-                else f"cached  {t / 60:5.1f} min  {e.label}"
+                if record is None
+                else f"cached  {record['train_seconds'] / 60:5.1f} min  {e.label}  "
+                f"({zoo.trained_on(record['machine'])})"
             )
         beyond = [label for s in names if studies.get(s).untrained
                   for seed in args.seeds for label in studies.get(s).untrained(seed)]  # fmt: skip
         for label in beyond:
             print(f"missing            {label} (trained by the study, not the zoo)")
-        done = [t for t in seconds if t is not None]
-        hours = sum(done) / 3600
+        records = [r for r in done.values() if r is not None]
+        hours = sum(r["train_seconds"] for r in records) / 3600
+        unrecorded = sum(not r["machine"] for r in records)
         print(
-            f"{len(done)} cached, {len(entries) + len(beyond) - len(done)} missing; the cached "
-            f"ones record {hours:.1f} h of training (each timed beside the jobs running then)"
+            f"{len(records)} cached, {len(entries) + len(beyond) - len(records)} missing; the "
+            f"cached ones record {hours:.1f} h of training (each timed beside the jobs running "
+            f"then); {unrecorded} of them do not record the machine that trained them"
         )
         return
     _threads(args)

@@ -22,6 +22,7 @@ import time
 from dataclasses import replace
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -51,16 +52,18 @@ def _net_name(config) -> str:
     return f"{'U-Net' if config.arch == 'unet' else 'MLP'} {config.hidden}x{config.depth}"
 
 
-def training_roofline(steps: int = 200) -> list[dict]:
+def training_roofline(
+    steps: int = 200, precisions: tuple[str, ...] = ("fp32", "bf16")
+) -> list[dict]:
     """Steps/s and GFLOP/s of ``toyexp.gcp.train.fit`` for regression and MIP and each of
-    ``NETWORKS`` (random data of the Push-T shapes; one thread)."""
+    ``NETWORKS`` in ``precisions`` (random data of the Push-T shapes; one thread)."""
     from minipusht.policies.chunk import TrainConfig
     from minipusht.policies.training import flop_per_step
     from toyexp.gcp.train import fit
 
     out = []
     for objective in ("regression", "mip"):
-        for changes in NETWORKS:
+        for changes in (n for n in NETWORKS if n["precision"] in precisions):
             config = replace(TrainConfig(objective=objective), **changes)
             data, net, kw = _random_run(config)
             fit(objective, net, data, _optim(config, 20), **kw)  # warm-up
@@ -106,12 +109,47 @@ def conv_replay(objective: str, net: nn.Module, obs: torch.Tensor, act: torch.Te
             for (m, _, _), x in zip(calls, inputs, strict=True)
         ]
 
-    def convolutions() -> None:
+    def convolutions(conv1d=None) -> None:
+        """One replay; ``conv1d(module, x)`` in place of each ``Conv1d`` module's own call."""
         for (module, _, _), x, grad in zip(calls, inputs, grads, strict=True):
-            module(x).backward(grad)
+            plain = conv1d is None or not isinstance(module, nn.Conv1d)
+            (module(x) if plain else conv1d(module, x)).backward(grad)
 
     convolutions.calls = len(calls)
     return convolutions
+
+
+def im2col_conv1d(module: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
+    """``module(x)`` as one matmul, x (B, C, L) -> (B, O, L'): the input unfolded into its
+    (B * L', C * K) windows times the (C * K, O) weights (zero padding, no dilation or groups).
+    The alternative to oneDNN's direct convolution that a speed-up would reach for first."""
+    (pad,), (stride,), (out, width, k) = module.padding, module.stride, module.weight.shape
+    windows = F.pad(x, (pad, pad)).unfold(2, k, stride)  # (B, C, L', K)
+    batch, length = x.shape[0], windows.shape[2]
+    y = (
+        windows.permute(0, 2, 1, 3).reshape(batch * length, width * k)
+        @ module.weight.reshape(out, width * k).t()
+    )
+    if module.bias is not None:
+        y = y + module.bias
+    return y.reshape(batch, length, out).permute(0, 2, 1)
+
+
+def im2col_ratio(objective: str, steps: int = 10, repeats: int = 5) -> float:
+    """For the recipe's U-Net: the median seconds of ``conv_replay`` with every ``Conv1d`` as
+    ``im2col_conv1d`` over the median with the modules' own kernels, timed in turn (one
+    thread; a transposed convolution runs its own kernel in both)."""
+    from minipusht.policies.chunk import TrainConfig
+
+    config = TrainConfig(objective=objective)
+    (obs, act), net, _ = _random_run(config)
+    convolutions = conv_replay(objective, net, obs[: config.batch_size], act[: config.batch_size])
+    convolutions(), convolutions(im2col_conv1d)  # warm-up
+    own, unfolded = [], []
+    for _ in range(repeats):
+        own.append(_timed(lambda: [convolutions() for _ in range(steps)]))
+        unfolded.append(_timed(lambda: [convolutions(im2col_conv1d) for _ in range(steps)]))
+    return statistics.median(unfolded) / statistics.median(own)
 
 
 def conv_bound(objective: str, steps: int = 20, repeats: int = 5) -> dict:
@@ -156,7 +194,12 @@ def print_throughput(quick: bool = False) -> None:
     peaks = {dtype: matmul_peak_gflops(dtype=dtype) for dtype in ("fp32", "bf16")}
     print(f"training throughput on {machine()}; one thread; 1-minute load {_load_average():.2f}")
     print(f"  matmul peak {peaks['fp32']:.3g} GFLOP/s in float32, {peaks['bf16']:.3g} in bfloat16")
-    rows = training_roofline(50 if quick else 200)
+    # Without native bfloat16 (AVX2) its matmul runs far below float32's and the bf16 rows
+    # would take most of the run to say only that: they are skipped there.
+    precisions = ("fp32", "bf16") if peaks["bf16"] >= peaks["fp32"] else ("fp32",)
+    if "bf16" not in precisions:
+        print("  bfloat16 rows skipped: its matmul peak is below float32's on this CPU")
+    rows = training_roofline(50 if quick else 200, precisions)
     for row in rows:
         print(
             f"  {row['network']:23s} {row['steps_per_s']:6.1f} steps/s  "
@@ -165,7 +208,7 @@ def print_throughput(quick: bool = False) -> None:
             f"{full / row['steps_per_s'] / 60:5.1f} min per {full} steps"
         )
     rate = {row["network"]: row["steps_per_s"] for row in rows}
-    for objective in ("regression", "mip"):
+    for objective in ("regression", "mip") if "bf16" in precisions else ():
         for net in ("MLP 256x4", "U-Net 16x2"):
             ratio = rate[f"{objective} {net} bf16"] / rate[f"{objective} {net} fp32"]
             print(f"  {objective} {net}: bf16 autocast {ratio:.2f}x the float32 steps/s")
@@ -180,5 +223,6 @@ def print_throughput(quick: bool = False) -> None:
             f"{b['conv_flop'] / b['step_flop']:4.0%} of the step's FLOP, "
             f"{b['conv_s'] / b['step_s']:4.0%} of its time; the step at "
             f"{b['step_flop'] / b['step_s'] / peak:4.0%} of the peak, at most "
-            f"{b['step_flop'] / b['conv_s'] / peak:4.0%} if all else cost nothing"
+            f"{b['step_flop'] / b['conv_s'] / peak:4.0%} if all else cost nothing; as "
+            f"unfold + matmul they take {im2col_ratio(objective, 5 if quick else 10):.2f}x the time"
         )

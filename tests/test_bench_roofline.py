@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from minipusht.bench_roofline import conv_replay, machine
+from minipusht.bench_roofline import conv_replay, im2col_conv1d, machine
 from toyexp.gcp import nets, objectives
 
 
@@ -37,6 +37,24 @@ def test_conv_replay_does_the_steps_convolution_work(objective):
     convs = sum(isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d)) for m in net.modules())
     assert replay.calls == convs * (2 if objective == "mip" else 1)  # MIP: two network calls
     assert not any(m._forward_hooks for m in net.modules())  # the recording hooks are gone
+
+
+@pytest.mark.parametrize("padding, stride, bias", [(2, 1, True), (0, 1, False), (1, 2, True)])
+def test_im2col_conv1d_is_the_modules_convolution(padding, stride, bias):
+    """The bench's alternative kernel computes what the module does, forward and backward
+    (the U-Net's paddings and strides), so its timing compares like with like."""
+    torch.manual_seed(0)
+    module = torch.nn.Conv1d(3, 4, 2 * padding + 1, stride=stride, padding=padding, bias=bias)
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(5, 3, 8, generator=gen, requires_grad=True)
+    mine = im2col_conv1d(module, x)
+    reference = module(x)
+    assert mine.shape == reference.shape
+    torch.testing.assert_close(mine, reference)  # float32 sums in another order: default rtol
+    grad = torch.randn(reference.shape, generator=gen)
+    (theirs_x,) = torch.autograd.grad(reference, x, grad)
+    (mine_x,) = torch.autograd.grad(im2col_conv1d(module, x), x, grad)
+    torch.testing.assert_close(mine_x, theirs_x)
 
 
 def test_machine_names_the_cpu_capability():

@@ -552,28 +552,33 @@ def test_wilson_and_bootstrap_intervals():
     assert summary["score_ci_low"] < summary["score_mean"] < summary["score_ci_high"]
 
 
-def test_zoo_list_reports_each_recorded_training_time_and_their_total(
+def test_zoo_list_reports_each_recorded_training_time_machine_and_their_total(
     tmp_path, monkeypatch, capsys
 ):
     """P1's five policies for seeds 0 and 1, seed 0's with checkpoints recording an hour of
-    training each: the list says which are cached, with their minutes, and totals 5 h."""
+    training each, regression's also the machine that trained it: the list says which are
+    cached, with their minutes and machine, totals 5 h and counts the four without a machine."""
     from minipusht.__main__ import main
 
-    trained = tmp_path / "trained.pt"
-    torch.save(
-        {"train_seconds": 3600.0, "config": {}, "weights": {}}, trained
-    )  # a checkpoint's keys
+    bare, recorded = tmp_path / "bare.pt", tmp_path / "recorded.pt"
+    torch.save({"train_seconds": 3600.0, "config": {}, "weights": {}}, bare)  # a checkpoint's keys
+    machine = {"cpu": "AMD EPYC", "cpu_isa": "AVX512", "kernel_isa": "AVX2"}
+    torch.save({"train_seconds": 3600.0, "config": {}, "weights": {}, "machine": machine}, recorded)
     seed0 = zoo.entry("regression", 0)
-    monkeypatch.setattr(zoo, "find_checkpoint", lambda c, sha, seed: trained if seed == 0 else None)
+    monkeypatch.setattr(zoo, "find_checkpoint", lambda c, sha, seed: None if seed else (
+        recorded if c.objective == "regression" else bare))  # fmt: skip
     assert (
         zoo.train_seconds(seed0) == 3600.0 and zoo.train_seconds(zoo.entry("regression", 1)) is None
     )
     main(["zoo", "--study", "p1", "--seeds", "0", "1", "--list"])
     lines = capsys.readouterr().out.splitlines()
-    assert f"cached   60.0 min  {seed0.label}" in lines
+    assert f"cached   60.0 min  {seed0.label}  (AMD EPYC, AVX2 kernels)" in lines
+    flow0 = zoo.entry("flow", 0)
+    assert f"cached   60.0 min  {flow0.label}  (machine not recorded)" in lines
     assert "missing            regression seed 1" in lines
     total = lines[-1]
     assert total.startswith("5 cached, 5 missing") and "record 5.0 h of training" in total
+    assert total.endswith("4 of them do not record the machine that trained them")
 
 
 def test_zoo_list_counts_the_policies_a_study_trains_beyond_the_zoo(tmp_path, monkeypatch, capsys):
@@ -584,7 +589,7 @@ def test_zoo_list_counts_the_policies_a_study_trains_beyond_the_zoo(tmp_path, mo
     from minipusht.studies import deterministic
 
     monkeypatch.setattr(zoo, "is_cached", lambda e: True)  # every zoo policy of the study
-    monkeypatch.setattr(zoo, "train_seconds", lambda e: 60.0)
+    monkeypatch.setattr(zoo, "trained", lambda e: {"train_seconds": 60.0, "machine": None})
     monkeypatch.setattr(deterministic, "relabelled_path", lambda seed: tmp_path / f"{seed}.npz")
     main(["zoo", "--study", "deterministic", "--seeds", "0", "--list"])
     lines = capsys.readouterr().out.splitlines()

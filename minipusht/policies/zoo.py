@@ -103,18 +103,36 @@ def is_cached(e: Entry) -> bool:
     return train_seconds(e) is not None
 
 
-def train_seconds(e: Entry) -> float | None:
-    """The training time recorded in ``e``'s checkpoint (None when it is not trained): wall
-    time of its ``fit``, with as many jobs beside it as were running then."""
+def trained(e: Entry) -> dict | None:
+    """What ``e``'s checkpoint records of its training (None when it is not trained):
+    ``train_seconds``, the wall time of its ``fit`` with as many jobs beside it as were running
+    then, and ``machine``, ``toyexp.plumbing.records.machine()`` of the training process (None
+    in checkpoints written before it was recorded)."""
     path = find_checkpoint(e.config, dataset_sha256(e.dataset), e.seed)
     if path is None:
         return None
     try:
-        return float(read_state(path)["train_seconds"])
+        state = read_state(path)
+        return {"train_seconds": float(state["train_seconds"]), "machine": state.get("machine")}
     except (ValueError, KeyError):  # unreadable: a cached one is retrained, a shipped one fails
         if path.parent.resolve() == SHIPPED_DIR.resolve():
             raise
         return None
+
+
+def train_seconds(e: Entry) -> float | None:
+    """``trained(e)``'s training time, None when ``e`` is not trained."""
+    record = trained(e)
+    return None if record is None else record["train_seconds"]
+
+
+def trained_on(machine: dict | None) -> str:
+    """A checkpoint's training machine in a few words: the CPU and the kernels' instruction
+    set (``AMD EPYC, AVX2 kernels``), or ``machine not recorded``."""
+    if not machine:
+        return "machine not recorded"
+    isa = machine.get("kernel_isa") or machine.get("cpu_capability", "?")
+    return f"{machine.get('cpu', '?')}, {isa} kernels"
 
 
 def load(e: Entry):
