@@ -13,6 +13,9 @@ interleaved with whole training steps. Their GFLOP/s is what those kernels give 
 machine, and the step's FLOP over the convolutions' time alone is the fraction of the peak a
 step would reach if all its other work (normalisation, activations, FiLM, the optimiser, the
 data) cost nothing: an upper bound for any change that keeps these convolution kernels.
+Then the two changes a speed-up would try first, each as a ratio measured in the same run:
+the convolutions as unfold + matmul (``im2col_ratio``) and the network ``torch.compile``d
+(``compiled_ratio``). Without native bfloat16 (its peak below float32's) its rows are skipped.
 """
 
 from __future__ import annotations
@@ -183,6 +186,34 @@ def conv_bound(objective: str, steps: int = 20, repeats: int = 5) -> dict:
     }
 
 
+def compiled_ratio(objective: str, steps: int = 40) -> float:
+    """For the recipe's U-Net: seconds of a training step (loss, backward, Adam; one 256-row
+    batch, one thread) with the network eager over the same with it ``torch.compile``d, the
+    fusing of its normalisation, FiLM and activation work that a speed-up would try next
+    (the compiled step's floats differ, so it is timed here, never trained with)."""
+    from minipusht.policies.chunk import TrainConfig
+    from toyexp.gcp import objectives
+
+    config = TrainConfig(objective=objective)
+    (obs, act), net, _ = _random_run(config)
+    obs, act = obs[: config.batch_size], act[: config.batch_size]
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
+    loss = objectives.get(objective).loss
+
+    def step(network: nn.Module) -> None:
+        optimiser.zero_grad()
+        loss(network, obs, act, generator=torch.Generator().manual_seed(0)).mean().backward()
+        optimiser.step()
+
+    compiled = torch.compile(net)
+    seconds = []
+    for network in (net, compiled):
+        for _ in range(5):  # warm-up (the compiled network compiles here)
+            step(network)
+        seconds.append(_timed(lambda: [step(network) for _ in range(steps)]))  # noqa: B023
+    return seconds[0] / seconds[1]
+
+
 def print_throughput(quick: bool = False) -> None:
     """The machine, the peaks, ``training_roofline``'s rows with minutes per
     ``TrainConfig().steps`` steps, the bf16/fp32 ratios and the U-Net's ``conv_bound``."""
@@ -226,3 +257,6 @@ def print_throughput(quick: bool = False) -> None:
             f"{b['step_flop'] / b['conv_s'] / peak:4.0%} if all else cost nothing; as "
             f"unfold + matmul they take {im2col_ratio(objective, 5 if quick else 10):.2f}x the time"
         )
+    for objective in ("regression", "mip"):
+        ratio = compiled_ratio(objective, 10 if quick else 40)
+        print(f"  {objective:10s} step with the network torch.compile'd: {ratio:.2f}x the steps/s")
