@@ -128,18 +128,19 @@ def _study_locked(args: argparse.Namespace) -> None:
 
 def _zoo(args: argparse.Namespace) -> None:
     from minipusht.policies import zoo
+    from toyexp.plumbing import checks
 
     names = args.study or studies.with_zoo()
     entries = list(dict.fromkeys(e for s in names for e in studies.needs(s, tuple(args.seeds))))
     if args.list:
         done = {e: zoo.trained(e) for e in entries}
         for e, record in done.items():
-            print(
-                f"missing            {e.label}"
-                if record is None
-                else f"cached  {record['train_seconds'] / 60:5.1f} min  {e.label}  "
-                f"({zoo.trained_on(record['machine'])})"
-            )
+            if record is None:
+                print(f"missing            {e.label}")
+                continue
+            machine = record["machine"]
+            machine = checks.describe(machine) if machine else "machine not recorded"
+            print(f"cached  {record['train_seconds'] / 60:5.1f} min  {e.label}  ({machine})")
         beyond = [label for s in names if studies.get(s).untrained
                   for seed in args.seeds for label in studies.get(s).untrained(seed)]  # fmt: skip
         for label in beyond:

@@ -562,7 +562,7 @@ def test_zoo_list_reports_each_recorded_training_time_machine_and_their_total(
 
     bare, recorded = tmp_path / "bare.pt", tmp_path / "recorded.pt"
     torch.save({"train_seconds": 3600.0, "config": {}, "weights": {}}, bare)  # a checkpoint's keys
-    machine = {"cpu": "AMD EPYC", "cpu_isa": "AVX512", "kernel_isa": "AVX2"}
+    machine = {"cpu": "AMD EPYC", "cpu_isa": "AVX512", "kernel_isa": "AVX2", "torch_threads": 1}
     torch.save({"train_seconds": 3600.0, "config": {}, "weights": {}, "machine": machine}, recorded)
     seed0 = zoo.entry("regression", 0)
     monkeypatch.setattr(zoo, "find_checkpoint", lambda c, sha, seed: None if seed else (
@@ -572,7 +572,7 @@ def test_zoo_list_reports_each_recorded_training_time_machine_and_their_total(
     )
     main(["zoo", "--study", "p1", "--seeds", "0", "1", "--list"])
     lines = capsys.readouterr().out.splitlines()
-    assert f"cached   60.0 min  {seed0.label}  (AMD EPYC, AVX2 kernels)" in lines
+    assert f"cached   60.0 min  {seed0.label}  (AMD EPYC AVX2, 1 thread)" in lines
     flow0 = zoo.entry("flow", 0)
     assert f"cached   60.0 min  {flow0.label}  (machine not recorded)" in lines
     assert "missing            regression seed 1" in lines

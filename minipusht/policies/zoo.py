@@ -113,7 +113,10 @@ def trained(e: Entry) -> dict | None:
         return None
     try:
         state = read_state(path)
-        return {"train_seconds": float(state["train_seconds"]), "machine": state.get("machine")}
+        machine = state.get("machine")
+        if machine and "kernel_isa" not in machine:  # as ``records.read_machine``: uncapped
+            machine = {"kernel_isa": machine.get("cpu_capability"), **machine}
+        return {"train_seconds": float(state["train_seconds"]), "machine": machine}
     except (ValueError, KeyError):  # unreadable: a cached one is retrained, a shipped one fails
         if path.parent.resolve() == SHIPPED_DIR.resolve():
             raise
@@ -124,15 +127,6 @@ def train_seconds(e: Entry) -> float | None:
     """``trained(e)``'s training time, None when ``e`` is not trained."""
     record = trained(e)
     return None if record is None else record["train_seconds"]
-
-
-def trained_on(machine: dict | None) -> str:
-    """A checkpoint's training machine in a few words: the CPU and the kernels' instruction
-    set (``AMD EPYC, AVX2 kernels``), or ``machine not recorded``."""
-    if not machine:
-        return "machine not recorded"
-    isa = machine.get("kernel_isa") or machine.get("cpu_capability", "?")
-    return f"{machine.get('cpu', '?')}, {isa} kernels"
 
 
 def load(e: Entry):
