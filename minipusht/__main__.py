@@ -104,7 +104,12 @@ def _eval(args: argparse.Namespace) -> None:
 
 def _study(args: argparse.Namespace) -> None:
     """Run one study with the options parsed from its declaration, then record the command
-    line, seeds, git commit and wall time in ``<command>_run.txt`` beside its results."""
+    line, seeds, git commit and wall time in ``<command>_run.txt`` beside its results. A command
+    that only reads results (``--table``, ``--compare``) does not hold the folder, so it can read
+    a search that is still running."""
+    if not studies.get(args.command).records_run(args):
+        _study_locked(args)
+        return
     with files.hold(out_dir_of(args)):  # one run per results folder
         _study_locked(args)
 

@@ -697,3 +697,16 @@ def test_a_study_that_only_reads_records_no_run(tmp_path, capsys):
     main(["recipe", "--table", "--out", str(tmp_path)])
     assert capsys.readouterr().out.startswith("|")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["recipe_runs.csv"]
+
+
+def test_a_study_that_only_reads_reads_a_folder_a_run_holds(tmp_path, capsys):
+    """A search still running holds its folder; ``--table`` reads it all the same."""
+    from minipusht.__main__ import main
+    from toyexp.plumbing import files
+
+    (tmp_path / "recipe_runs.csv").write_bytes(
+        (report.RESULTS_DIR / "recipe_runs.csv").read_bytes()
+    )
+    with files.hold(tmp_path):
+        main(["recipe", "--table", "--out", str(tmp_path)])
+    assert capsys.readouterr().out.startswith("|")

@@ -237,18 +237,26 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
     return head | last, rows
 
 
-def run(*, knobs, objectives, seeds, jobs, out_dir, settings, table, progress) -> list[dict]:
+def run(
+    *, knobs, objectives, seeds, jobs, out_dir, settings, table, compare, progress
+) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
-    hold to its last step yet; with ``table`` only print those results as a markdown table.
+    hold to its last step yet; with ``table`` only print those results as a markdown table, with
+    ``compare`` (another search's folder) only print the two side by side.
     ``progress``: a training progress bar per run when one job trains at a time."""
     out_dir = common.out_dir("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
-    if table:
-        if not path.exists():
-            raise FileNotFoundError(f"no recipe results at {path}")
-        from minipusht.studies.recipe_figures import table as markdown
+    other = Path(compare or ".") / "recipe_runs.csv"
+    for needed in [path] * bool(table or compare) + [other] * bool(compare):
+        if not needed.exists():
+            raise FileNotFoundError(f"no recipe results at {needed}")
+    if table or compare:
+        from minipusht.studies import recipe_figures
 
-        print(markdown(report.read_csv(path)))
+        rows = report.read_csv(path)
+        names = (out_dir.name, Path(compare or ".").resolve().name)
+        print(recipe_figures.compare(rows, report.read_csv(other), names) if compare
+              else recipe_figures.table(rows))  # fmt: skip
         return []
     rows = report.read_csv(path) if path.exists() else []
     todo = [
@@ -309,6 +317,13 @@ STUDY = Study(
         Option("objectives", OBJECTIVES, choices=OBJECTIVES, nargs="+"),
         Option(
             "table", help="only print OUT's results as a markdown table", flag=True, only_reads=True
+        ),
+        Option(
+            "compare",
+            None,
+            "only print OUT's search beside the one in this folder: every run's score in both at "
+            "the last step both measured, and the setting each would choose per knob",
+            only_reads=True,
         ),
     ),
 )

@@ -145,3 +145,49 @@ def plot(rows: list[dict], path: Path) -> None:
         "evaluation episodes; blue = regression, orange = flow, green = MIP"
     )
     report.save(fig, path)
+
+
+def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
+    """Two searches side by side, as markdown: every seed-0 run (and NFE read-out) both measured,
+    at the last step both measured, its score in each and the difference; then, for every knob
+    and objective, the setting each search scores best at those steps among the knob's settings
+    and its reference run (the base, or ``REFERENCE``): the choice each search would make.
+    ``names``: the column labels of ``rows`` and ``other``."""
+
+    def curves(rs: list[dict]) -> dict[tuple, dict[int, float]]:
+        out: dict[tuple, dict[int, float]] = {}
+        for r in rs:
+            if str(r["seed"]) == "0":
+                key = (r["knob"], r["setting"], r["objective"])
+                out.setdefault(key, {})[int(r["step"])] = float(r["score"])
+        return out
+
+    mine, theirs = curves(rows), curves(other)
+    at: dict[tuple, tuple[int, float, float]] = {}  # run -> (step, score in rows, in other)
+    for key in (k for k in mine if k in theirs):
+        common = set(mine[key]) & set(theirs[key])
+        if common:
+            step = max(common)
+            at[key] = (step, mine[key][step], theirs[key][step])
+    lines = [
+        f"| knob | setting | objective | step | {names[0]} | {names[1]} | difference |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (knob, setting, objective), (step, a, b) in at.items():
+        lines.append(f"| {knob} | {setting} | {objective} | {step} | {a:.3f} | {b:.3f} | "
+                     f"{a - b:+.3f} |")  # fmt: skip
+    lines += ["", f"| knob | objective | best in {names[0]} | best in {names[1]} | same |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for knob in (k for k in KNOBS if k not in ("base", "nfe")):
+        reference = REFERENCE.get(knob, ("base", KNOBS["base"][0][0]))
+        for objective in COLOURS:
+            candidates = [(reference[1], (*reference, objective))] + [
+                (setting, (knob, setting, objective)) for setting, *_ in KNOBS[knob]
+            ]
+            measured = [(label, at[key]) for label, key in candidates if key in at]
+            if len(measured) < 2 or measured[0][0] != reference[1]:
+                continue  # no choice to compare: the reference or every setting unmeasured
+            best = [max(measured, key=lambda m, i=i: m[1][i])[0] for i in (1, 2)]
+            lines.append(f"| {knob} | {objective} | {best[0]} | {best[1]} | "
+                         f"{'yes' if best[0] == best[1] else 'no'} |")  # fmt: skip
+    return "\n".join(lines)
