@@ -246,18 +246,8 @@ def run(
     ``progress``: a training progress bar per run when one job trains at a time."""
     out_dir = common.out_dir("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
-    other = Path(compare or ".") / "recipe_runs.csv"
-    for needed in [path] * bool(table or compare) + [other] * bool(compare):
-        if not needed.exists():
-            raise FileNotFoundError(f"no recipe results at {needed}")
     if table or compare:
-        from minipusht.studies import recipe_figures
-
-        rows = report.read_csv(path)
-        names = (out_dir.name, Path(compare or ".").resolve().name)
-        print(recipe_figures.compare(rows, report.read_csv(other), names) if compare
-              else recipe_figures.table(rows))  # fmt: skip
-        return []
+        return _print(path, compare)
     rows = report.read_csv(path) if path.exists() else []
     todo = [
         r
@@ -287,6 +277,24 @@ def run(
 
         write_summary(rows, out_dir)
     return rows
+
+
+def _print(path: Path, compare: str | None) -> list[dict]:
+    """``--table``: print the search at ``path`` as a markdown table; ``--compare``: print it
+    beside the search in the folder ``compare``. Trains nothing."""
+    from minipusht.studies import recipe_figures
+
+    paths = [path] + ([Path(compare) / "recipe_runs.csv"] if compare else [])
+    for needed in paths:
+        if not needed.exists():
+            raise FileNotFoundError(f"no recipe results at {needed}")
+    rows = [report.read_csv(p) for p in paths]
+    if compare:
+        names = (path.parent.name, Path(compare).resolve().name)
+        print(recipe_figures.compare(rows[0], rows[1], names))
+    else:
+        print(recipe_figures.table(rows[0]))
+    return []
 
 
 def _drop(path: Path, key: tuple) -> None:
