@@ -244,7 +244,8 @@ def test_the_contenders_are_drawn_against_time(tmp_path):
 
 def test_two_searches_compare_at_the_last_step_both_measured():
     """``recipe --compare``: a run is compared at the last step both searches measured (not at
-    either one's last), and each knob's choice is made among its settings and the base."""
+    either one's last), and each knob's choice is made among its settings and the base that
+    both searches finished."""
     from minipusht.studies import recipe_figures
 
     base = recipe.KNOBS["base"][0][0]
@@ -253,16 +254,18 @@ def test_two_searches_compare_at_the_last_step_both_measured():
         return {"knob": knob, "setting": setting, "objective": "regression", "seed": 0,
                 "step": step, "score": score}  # fmt: skip
 
-    regenerated = [point("base", base, 10, 0.30), point("base", base, 20, 0.50),
-                   point("size", "64x3", 10, 0.40), point("size", "256x4", 10, 0.20),
-                   point("size", "256x4", 20, 0.60)]  # fmt: skip
-    committed = [point("base", base, 10, 0.25), point("base", base, 20, 0.45),
-                 point("size", "64x3", 10, 0.10), point("size", "256x4", 10, 0.55)]  # fmt: skip
+    regenerated = [point("base", base, 10000, 0.30), point("base", base, 20000, 0.50),
+                   point("size", "64x3", 20000, 0.40), point("size", "256x4", 10000, 0.20),
+                   point("size", "256x4", 20000, 0.60)]  # fmt: skip
+    committed = [point("base", base, 10000, 0.25), point("base", base, 20000, 0.45),
+                 point("size", "64x3", 20000, 0.55),
+                 point("size", "256x4", 10000, 0.90)]  # fmt: skip
     text = recipe_figures.compare(regenerated, committed, ("new", "old"))
-    assert f"| base | {base} | regression | 20 | 0.500 | 0.450 | +0.050 |" in text
-    # 256x4 reached step 20 in the new search only: compared at step 10.
-    assert "| size | 256x4 | regression | 10 | 0.200 | 0.550 | -0.350 |" in text
-    assert f"| size | regression | {base} | 256x4 | no |" in text
+    assert f"| base | {base} | regression | 20000 | 0.500 | 0.450 | +0.050 |" in text
+    # 256x4 reached its last step in the new search only: compared at step 10000 ...
+    assert "| size | 256x4 | regression | 10000 of 20000 | 0.200 | 0.900 | -0.700 |" in text
+    # ... and, unfinished in one search, not a candidate for the choice.
+    assert f"| size | regression | {base} | 64x3 | no |" in text
     assert "| ema |" not in text  # neither search ran it
 
 

@@ -12,6 +12,7 @@ from minipusht.studies.recipe import (
     BUDGET_SECONDS,
     CONTENDERS,
     KNOBS,
+    NFES,
     REFERENCE,
     _key,
     runs,
@@ -149,10 +150,14 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
     """Two searches side by side, as markdown: every seed-0 run (and NFE read-out) both measured,
-    at the last step both measured, its score in each and the difference; then, for every knob
-    and objective, the setting each search scores best at those steps among the knob's settings
-    and its reference run (the base, or ``REFERENCE``): the choice each search would make.
+    at the last step both measured ("10000 of 20000" where a run is not finished in one of
+    them), its score in each and the difference; then, for every knob and objective, the setting
+    each search scores best among the knob's settings and its reference run (the base, or
+    ``REFERENCE``) that both measured to their last step: the choice each search would make.
     ``names``: the column labels of ``rows`` and ``other``."""
+    base = ("base", KNOBS["base"][0][0])
+    last = {(r["knob"], r["setting"], r["objective"]): r["config"].steps for r in runs()}
+    last |= {("nfe", f"{n} Euler steps", "flow"): last[(*base, "flow")] for n in NFES}
 
     def curves(rs: list[dict]) -> dict[tuple, dict[int, float]]:
         out: dict[tuple, dict[int, float]] = {}
@@ -173,20 +178,21 @@ def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
         f"| knob | setting | objective | step | {names[0]} | {names[1]} | difference |",
         "|---|---|---|---|---|---|---|",
     ]
-    for (knob, setting, objective), (step, a, b) in at.items():
-        lines.append(f"| {knob} | {setting} | {objective} | {step} | {a:.3f} | {b:.3f} | "
-                     f"{a - b:+.3f} |")  # fmt: skip
+    for key, (step, a, b) in at.items():
+        steps = str(step) if step == last.get(key) else f"{step} of {last.get(key, '?')}"
+        lines.append(f"| {' | '.join(key)} | {steps} | {a:.3f} | {b:.3f} | {a - b:+.3f} |")
     lines += ["", f"| knob | objective | best in {names[0]} | best in {names[1]} | same |",
               "|---|---|---|---|---|"]  # fmt: skip
+    finished = {key: v for key, v in at.items() if v[0] == last.get(key)}
     for knob in (k for k in KNOBS if k not in ("base", "nfe")):
-        reference = REFERENCE.get(knob, ("base", KNOBS["base"][0][0]))
+        reference = REFERENCE.get(knob, base)
         for objective in COLOURS:
             candidates = [(reference[1], (*reference, objective))] + [
                 (setting, (knob, setting, objective)) for setting, *_ in KNOBS[knob]
             ]
-            measured = [(label, at[key]) for label, key in candidates if key in at]
+            measured = [(label, finished[key]) for label, key in candidates if key in finished]
             if len(measured) < 2 or measured[0][0] != reference[1]:
-                continue  # no choice to compare: the reference or every setting unmeasured
+                continue  # no choice to compare: the reference or every setting unfinished
             best = [max(measured, key=lambda m, i=i: m[1][i])[0] for i in (1, 2)]
             lines.append(f"| {knob} | {objective} | {best[0]} | {best[1]} | "
                          f"{'yes' if best[0] == best[1] else 'no'} |")  # fmt: skip
