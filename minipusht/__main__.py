@@ -6,6 +6,7 @@ the one list of studies ``minipusht.studies.NAMES`` (``p1``, ``recipe``, ``lipsc
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -107,11 +108,9 @@ def _study(args: argparse.Namespace) -> None:
     line, seeds, git commit and wall time in ``<command>_run.txt`` beside its results. A command
     that only reads results (``--table``, ``--compare``) does not hold the folder, so it can read
     a search that is still running."""
-    if not studies.get(args.command).records_run(args):
-        _study_locked(args)
-        return
-    with files.hold(out_dir_of(args)):  # one run per results folder
-        _study_locked(args)
+    reads_only = not studies.get(args.command).records_run(args)
+    with contextlib.nullcontext() if reads_only else files.hold(out_dir_of(args)):
+        _study_locked(args)  # one run per results folder
 
 
 def _study_locked(args: argparse.Namespace) -> None:

@@ -28,7 +28,7 @@ from minipusht.policies.training import (
     train,
 )
 from toyexp.gcp import objectives
-from toyexp.plumbing import cluster, files
+from toyexp.plumbing import cluster, files, records
 
 CORE = ("regression", "flow", "mip")
 QUALITY_DATA = {
@@ -114,8 +114,7 @@ def trained(e: Entry) -> dict | None:
     try:
         state = read_state(path)
         machine = state.get("machine")
-        if machine and "kernel_isa" not in machine:  # as ``records.read_machine``: uncapped
-            machine = {"kernel_isa": machine.get("cpu_capability"), **machine}
+        machine = records.with_kernel_isa(machine) if machine else machine
         return {"train_seconds": float(state["train_seconds"]), "machine": machine}
     except (ValueError, KeyError):  # unreadable: a cached one is retrained, a shipped one fails
         if path.parent.resolve() == SHIPPED_DIR.resolve():

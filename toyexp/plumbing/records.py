@@ -237,9 +237,16 @@ def read_machine(path: Path) -> dict[str, str] | None:
     lines = path.read_text().splitlines()[1:]  # the first is the command line: "python -m ..."
     found = dict(line.split(" ", 1) for line in lines
                  if " " in line and line.split(" ", 1)[0] in keys)  # fmt: skip
-    if "kernel_isa" not in found and "cpu_capability" in found:
-        found["kernel_isa"] = found["cpu_capability"]  # written before the field: uncapped
+    found = with_kernel_isa(found)
     return found if all(k in found for k in NUMERIC_FIELDS) else None
+
+
+def with_kernel_isa(made_on: dict) -> dict:
+    """A ``machine()`` record with its ``kernel_isa``: one written before that field existed
+    came from an uncapped machine, so its ``cpu_capability`` is its kernel path."""
+    if "kernel_isa" not in made_on and "cpu_capability" in made_on:
+        return {**made_on, "kernel_isa": made_on["cpu_capability"]}
+    return made_on
 
 
 def write_run_txt(out_dir: Path, argv: list[str], *lines: str, name: str = "run.txt") -> Path:
