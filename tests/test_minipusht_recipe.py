@@ -245,7 +245,8 @@ def test_the_contenders_are_drawn_against_time(tmp_path):
 def test_two_searches_compare_at_the_last_step_both_measured():
     """``recipe --compare``: a run is compared at the last step both searches measured (not at
     either one's last), and each knob's choice is made among its settings and the base that
-    both searches finished."""
+    both searches finished, with its margin over the runner-up; between the tables, the spread
+    of the differences over the runs both finished."""
     from minipusht.studies import recipe_figures
 
     base = recipe.KNOBS["base"][0][0]
@@ -257,15 +258,20 @@ def test_two_searches_compare_at_the_last_step_both_measured():
     regenerated = [point("base", base, 10000, 0.30), point("base", base, 20000, 0.50),
                    point("size", "64x3", 20000, 0.40), point("size", "256x4", 10000, 0.20),
                    point("size", "256x4", 20000, 0.60)]  # fmt: skip
-    committed = [point("base", base, 10000, 0.25), point("base", base, 20000, 0.45),
+    committed = [point("base", base, 10000, 0.25), point("base", base, 20000, 0.47),
                  point("size", "64x3", 20000, 0.55),
                  point("size", "256x4", 10000, 0.90)]  # fmt: skip
     text = recipe_figures.compare(regenerated, committed, ("new", "old"))
-    assert f"| base | {base} | regression | 20000 | 0.500 | 0.450 | +0.050 |" in text
+    assert f"| base | {base} | regression | 20000 | 0.500 | 0.470 | +0.030 |" in text
     # 256x4 reached its last step in the new search only: compared at step 10000 ...
     assert "| size | 256x4 | regression | 10000 of 20000 | 0.200 | 0.900 | -0.700 |" in text
     # ... and, unfinished in one search, not a candidate for the choice.
-    assert f"| size | regression | {base} | 64x3 | no |" in text
+    assert f"| size | regression | {base} | 0.100 | 64x3 | 0.080 | no |" in text
+    # the finished runs' differences, +0.03 (base) and -0.15 (64x3): sd 0.18 / sqrt(2)
+    assert (
+        "2 runs finished in both: difference mean -0.060, standard deviation 0.127, "
+        "median |difference| 0.090, largest -0.150"
+    ) in text
     assert "| ema |" not in text  # neither search ran it
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from minipusht import report
 from minipusht.policies.training import flop_per_step
 from minipusht.studies.recipe import (
@@ -153,7 +155,10 @@ def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
     at the last step both measured ("10000 of 20000" where a run is not finished in one of
     them), its score in each and the difference; then, for every knob and objective, the setting
     each search scores best among the knob's settings and its reference run (the base, or
-    ``REFERENCE``) that both measured to their last step: the choice each search would make.
+    ``REFERENCE``) that both measured to their last step: the choice each search would make,
+    with its margin (best score minus the runner-up's). Between the tables, the spread of the
+    differences over the runs both finished: how far a run's score moves between the two
+    searches, the scale a choice's margin is read against.
     ``names``: the column labels of ``rows`` and ``other``."""
     base = ("base", KNOBS["base"][0][0])
     last = {(r["knob"], r["setting"], r["objective"]): r["config"].steps for r in runs()}
@@ -181,9 +186,14 @@ def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
     for key, (step, a, b) in at.items():
         steps = str(step) if step == last.get(key) else f"{step} of {last.get(key, '?')}"
         lines.append(f"| {' | '.join(key)} | {steps} | {a:.3f} | {b:.3f} | {a - b:+.3f} |")
-    lines += ["", f"| knob | objective | best in {names[0]} | best in {names[1]} | same |",
-              "|---|---|---|---|---|"]  # fmt: skip
     finished = {key: v for key, v in at.items() if v[0] == last.get(key)}
+    d = np.array([a - b for _, a, b in finished.values()])
+    if len(d) > 1:
+        lines += ["", f"{len(d)} runs finished in both: difference mean {d.mean():+.3f}, "
+                  f"standard deviation {d.std(ddof=1):.3f}, median |difference| "
+                  f"{np.median(abs(d)):.3f}, largest {d[np.argmax(abs(d))]:+.3f}"]  # fmt: skip
+    lines += ["", f"| knob | objective | best in {names[0]} | margin | best in {names[1]} "
+              "| margin | same |", "|---|---|---|---|---|---|---|"]  # fmt: skip
     for knob in (k for k in KNOBS if k not in ("base", "nfe")):
         reference = REFERENCE.get(knob, base)
         for objective in COLOURS:
@@ -193,7 +203,11 @@ def compare(rows: list[dict], other: list[dict], names: tuple[str, str]) -> str:
             measured = [(label, finished[key]) for label, key in candidates if key in finished]
             if len(measured) < 2 or measured[0][0] != reference[1]:
                 continue  # no choice to compare: the reference or every setting unfinished
-            best = [max(measured, key=lambda m, i=i: m[1][i])[0] for i in (1, 2)]
-            lines.append(f"| {knob} | {objective} | {best[0]} | {best[1]} | "
-                         f"{'yes' if best[0] == best[1] else 'no'} |")  # fmt: skip
+            cells = []
+            for i in (1, 2):
+                ranked = sorted(measured, key=lambda m, i=i: -m[1][i])
+                cells.append((ranked[0][0], ranked[0][1][i] - ranked[1][1][i]))
+            (a, ma), (b, mb) = cells
+            lines.append(f"| {knob} | {objective} | {a} | {ma:.3f} | {b} | {mb:.3f} | "
+                         f"{'yes' if a == b else 'no'} |")  # fmt: skip
     return "\n".join(lines)
