@@ -228,7 +228,8 @@ def test_ema_warmup_is_the_hand_computed_running_average():
 
 
 def test_the_contenders_are_drawn_against_time(tmp_path):
-    """``recipe_time.png`` is written once a contender has a curve point, and not before."""
+    """``recipe_time.png`` is written once every contender has a curve point, and not before:
+    not with none, not with one of the two."""
     from minipusht.studies import recipe_figures
 
     point = {"seed": 0, "parameters": 1, "nfe": "", "step": 10, "train_seconds": 60.0,
@@ -236,10 +237,13 @@ def test_the_contenders_are_drawn_against_time(tmp_path):
     base = {"knob": "base", "setting": recipe.KNOBS["base"][0][0], "objective": "regression"}
     recipe_figures.write_summary([base | point], tmp_path)
     assert not (tmp_path / "recipe_time.png").exists()
-    knob, setting = recipe.CONTENDERS[1]
-    rows = [base | point, {"knob": knob, "setting": setting, "objective": "flow"} | point]
+    (knob0, setting0), (knob1, setting1) = recipe.CONTENDERS
+    rows = [base | point, {"knob": knob1, "setting": setting1, "objective": "flow"} | point]
     recipe_figures.write_summary(rows, tmp_path)
-    assert (tmp_path / "recipe_time.png").exists() and (tmp_path / "recipe.png").exists()
+    assert not (tmp_path / "recipe_time.png").exists() and (tmp_path / "recipe.png").exists()
+    rows.append({"knob": knob0, "setting": setting0, "objective": "mip"} | point)
+    recipe_figures.write_summary(rows, tmp_path)
+    assert (tmp_path / "recipe_time.png").exists()
 
 
 def test_two_searches_compare_at_the_last_step_both_measured():

@@ -65,11 +65,14 @@ def _with_tflop(rows: list[dict]) -> list[dict]:
 
 
 def write_summary(rows: list[dict], out_dir: Path) -> None:
-    """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve."""
+    """``recipe.csv``: the final point of every run; ``recipe.png``: every learning curve;
+    ``recipe_time.png``: the contenders against time, once every one of them has a curve point
+    in ``rows`` (a figure with one of two contenders compares nothing)."""
     rows = _with_tflop(rows)
     report.write_csv(out_dir / "recipe.csv", _final_points(rows))
     plot(rows, out_dir / "recipe.png")
-    if any((r["knob"], r["setting"]) in CONTENDERS for r in rows):
+    found = {(r["knob"], r["setting"]) for r in rows}
+    if all(contender in found for contender in CONTENDERS):
         plot_time(rows, out_dir / "recipe_time.png")
 
 
@@ -98,7 +101,7 @@ def plot_time(rows: list[dict], path: Path) -> None:
         ax.plot([], [], color=colour, lw=4, label=objective)
     ax.axvline(BUDGET_SECONDS / 60, color="grey", lw=1)
     ax.axhline(0.9, color="grey", lw=1, ls=":")
-    ax.set(xlabel="training minutes, as measured (two or three processes sharing the two cores)",
+    ax.set(xlabel="training minutes per process, as measured (the run record says the load)",
            ylabel="score (mean max reward)", ylim=(0, 1.02), xlim=(0, None))  # fmt: skip
     ax.set_title("the recipe's contenders against time (seed 0, 100 episodes per point)",
                  fontsize=9)  # fmt: skip
