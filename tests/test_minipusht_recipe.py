@@ -246,6 +246,36 @@ def test_the_contenders_are_drawn_against_time(tmp_path):
     assert (tmp_path / "recipe_time.png").exists()
 
 
+def test_the_contenders_of_two_searches_are_drawn_together(tmp_path, monkeypatch):
+    """``recipe --time-with``: the two contenders drawn from two folders, each curve labelled
+    with its folder; a contender in both is drawn from OUT only; one found in neither is an
+    error, not a figure of one curve."""
+    from minipusht.studies import recipe_figures
+
+    (k0, s0), (k1, s1) = recipe.CONTENDERS
+    point = {"seed": 0, "parameters": 1, "nfe": "", "step": 10, "train_seconds": 60.0,
+             "score": 0.5, "success": 0.1, "episode_steps": 300.0, "tflop": 0.1}  # fmt: skip
+    out, other = tmp_path / "caps", tmp_path / "bf16"
+    for folder, rows in ((out, [(k1, s1, 0.7)]), (other, [(k0, s0, 0.8), (k1, s1, 0.1)])):
+        folder.mkdir()
+        report.write_csv(folder / "recipe_runs.csv",
+                         [{"knob": k, "setting": st, "objective": "mip"} | point | {"score": sc}
+                          for k, st, sc in rows])  # fmt: skip
+    drawn = {}
+    real = recipe_figures.plot_time
+    monkeypatch.setattr(recipe_figures, "plot_time",
+                        lambda rows, path, source: drawn.update(rows=rows, source=source)
+                        or real(rows, path, source))  # fmt: skip
+    recipe.STUDY(out_dir=out, time_with=str(other), progress=False)
+    assert drawn["source"] == {(k0, s0): "bf16", (k1, s1): "caps"}
+    assert sorted(float(r["score"]) for r in drawn["rows"]) == [0.7, 0.8]  # not the 0.1 in both
+    assert (out / "recipe_time.png").exists() and not (other / "recipe_time.png").exists()
+    assert not (out / "recipe.csv").exists()  # it draws; it does not summarise or train
+    (other / "recipe_runs.csv").write_text((other / "recipe_runs.csv").read_text().splitlines()[0])
+    with pytest.raises(ValueError, match="no runs of"):
+        recipe.STUDY(out_dir=out, time_with=str(other), progress=False)
+
+
 def test_two_searches_compare_at_the_last_step_both_measured():
     """``recipe --compare``: a run is compared at the last step both searches measured (not at
     either one's last), and each knob's choice is made among its settings and the base that

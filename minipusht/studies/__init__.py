@@ -44,7 +44,8 @@ class Option:
     """One option of a study's command beyond every study's, passed to its ``run`` as the
     keyword ``dest`` (``--dest-with-dashes`` on the command line). ``flag``: a switch
     (``store_true``, default False); ``nargs="+"``: a list, handed to ``run`` as a tuple;
-    ``only_reads``: when set the command only reads results, so it records no run."""
+    ``only_reads``: when set the command trains nothing (it prints results, or draws a figure
+    from them), so it records no run."""
 
     dest: str
     default: Any = None

@@ -3,6 +3,8 @@
     python -m minipusht recipe --jobs 2                      # every knob, into outputs/
     python -m minipusht recipe --knobs size ema --objectives flow
     python -m minipusht recipe --out minipusht/results       # extend the committed results
+    python -m minipusht recipe --out A --compare B           # print search A beside search B
+    python -m minipusht recipe --out A --time-with B         # A/recipe_time.png from A and B
 
 Every run starts from ``BASE`` (the ``TrainConfig`` default before this search) and changes one
 knob. While it trains it is paused at ``CURVE_POINTS`` evenly spaced steps and its current
@@ -238,16 +240,19 @@ def _run_one(run: dict) -> tuple[dict | None, list[dict]]:
 
 
 def run(
-    *, knobs, objectives, seeds, jobs, out_dir, settings, table, compare, progress
+    *, knobs, objectives, seeds, jobs, out_dir, settings, table, compare, time_with, progress
 ) -> list[dict]:
     """Train and score every run of ``knobs`` whose curve ``out_dir/recipe_runs.csv`` does not
     hold to its last step yet; with ``table`` only print those results as a markdown table, with
-    ``compare`` (another search's folder) only print the two side by side.
+    ``compare`` (another search's folder) only print the two side by side, with ``time_with``
+    (another search's folder) only draw ``out_dir/recipe_time.png`` from the two searches' runs.
     ``progress``: a training progress bar per run when one job trains at a time."""
     out_dir = common.out_dir("recipe", out_dir)
     path = out_dir / "recipe_runs.csv"
     if table or compare:
         return _print(path, compare)
+    if time_with:
+        return _draw_time(out_dir, Path(time_with))
     rows = report.read_csv(path) if path.exists() else []
     todo = [
         r
@@ -297,6 +302,31 @@ def _print(path: Path, compare: str | None) -> list[dict]:
     return []
 
 
+def _draw_time(out_dir: Path, other: Path) -> list[dict]:
+    """``--time-with``: ``out_dir/recipe_time.png`` from the contenders' runs of two searches,
+    each curve labelled with its folder (e.g. the U-Net's float32 runs under the AVX2 caps, the
+    bf16 MLP's on a native-bf16 path: the two cannot share one kernel path). Trains nothing."""
+    from minipusht.studies import recipe_figures
+
+    paths = [out_dir / "recipe_runs.csv", other / "recipe_runs.csv"]
+    for needed in paths:
+        if not needed.exists():
+            raise FileNotFoundError(f"no recipe results at {needed}")
+    rows, found_in = [], {}
+    for i, p in enumerate(paths):  # OUT first: a contender in both is drawn from OUT
+        for r in report.read_csv(p):
+            key = (r["knob"], r["setting"])
+            if key in CONTENDERS and found_in.setdefault(key, i) == i:
+                rows.append(r)
+    missing = [c for c in CONTENDERS if c not in found_in]
+    if missing:
+        raise ValueError(f"no runs of {missing} in {paths[0].parent} or {paths[1].parent}")
+    source = {key: paths[i].parent.resolve().name for key, i in found_in.items()}
+    recipe_figures.plot_time(rows, out_dir / "recipe_time.png", source)
+    print(f"wrote {out_dir / 'recipe_time.png'}")
+    return rows
+
+
 def _drop(path: Path, key: tuple) -> None:
     """Remove the rows of ``key`` from the CSV at ``path`` (under its lock)."""
     records.rewrite_csv(path, lambda rows: [r for r in rows if _key(r) != key])
@@ -331,6 +361,13 @@ STUDY = Study(
             None,
             "only print OUT's search beside the one in this folder: every run's score in both at "
             "the last step both measured, and the setting each would choose per knob",
+            only_reads=True,
+        ),
+        Option(
+            "time_with",
+            None,
+            "only draw OUT/recipe_time.png, the two contenders against training minutes, from "
+            "OUT's runs and this folder's (a contender in both is taken from OUT)",
             only_reads=True,
         ),
     ),

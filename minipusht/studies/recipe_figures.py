@@ -83,10 +83,11 @@ def _curve(rows: list[dict], knob: str, setting: str, objective: str) -> list[di
     return sorted(pts, key=lambda r: int(r["step"]))
 
 
-def plot_time(rows: list[dict], path: Path) -> None:
+def plot_time(rows: list[dict], path: Path, source: dict | None = None) -> None:
     """The ``CONTENDERS``' learning curves against training seconds, beside the 10-minute
     budget and the 0.9 target: counted FLOP flatter the U-Net, which bfloat16 does not speed up
-    as it does the MLP, so time is the axis that decides."""
+    as it does the MLP, so time is the axis that decides. ``source``: (knob, setting) -> the
+    folder its runs come from, added to its label when the contenders come from two searches."""
     fig, ax = report.figure(figsize=(6.4, 4.2))
     styles = ("--", "-")
     for style, (knob, setting) in zip(styles, CONTENDERS, strict=True):
@@ -96,7 +97,8 @@ def plot_time(rows: list[dict], path: Path) -> None:
                 x = [float(r["train_seconds"]) / 60 for r in pts]
                 y = [float(r["score"]) for r in pts]
                 ax.plot(x, y, color=colour, ls=style, marker="o", ms=3, lw=1.6)
-        ax.plot([], [], color="k", ls=style, label=setting)
+        where = f" ({source[(knob, setting)]})" if source else ""
+        ax.plot([], [], color="k", ls=style, label=setting + where)
     for objective, colour in COLOURS.items():
         ax.plot([], [], color=colour, lw=4, label=objective)
     ax.axvline(BUDGET_SECONDS / 60, color="grey", lw=1)
