@@ -41,13 +41,16 @@ NETWORKS = (
 
 
 def machine() -> str:
-    """The CPU's model name and PyTorch's CPU capability, the kernel family its operators
-    dispatch to (``AVX2``, ``AVX512``, ...): ``toyexp.plumbing.records.machine()``'s first two
-    fields."""
+    """The CPU's model name and x86 family (the generation, which sets the speed), and PyTorch's
+    CPU capability, the kernel family its operators dispatch to (``AVX2``, ``AVX512``, ...):
+    fields of ``toyexp.plumbing.records.machine()``."""
     from toyexp.plumbing.records import machine as recorded
 
     made_on = recorded()
-    return f"{made_on['cpu']}, PyTorch CPU capability {made_on['cpu_capability']}"
+    return (
+        f"{made_on['cpu']} ({made_on['cpu_id']}), "
+        f"PyTorch CPU capability {made_on['cpu_capability']}"
+    )
 
 
 def _net_name(config) -> str:

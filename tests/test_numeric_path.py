@@ -10,6 +10,7 @@ from toyexp.plumbing import records
 
 MACHINE_FIELDS = (
     "cpu",
+    "cpu_id",
     "cpu_isa",
     "cpu_capability",
     "kernel_isa",
@@ -111,3 +112,14 @@ def test_a_record_written_before_kernel_isa_reads_its_capability_as_its_kernels(
     path.write_text("\n".join(old) + "\n")
     read = records.read_machine(path)
     assert read["kernel_isa"] == read["cpu_capability"]
+
+
+def test_cpu_id_reads_the_first_processors_family_model_and_stepping(tmp_path):
+    block = "processor\t: {n}\nvendor_id\t: AuthenticAMD\ncpu family\t: {f}\nmodel\t\t: {m}\n"
+    block += "model name\t: AMD EPYC\nstepping\t: {s}\n\n"
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(block.format(n=0, f=25, m=17, s=1) + block.format(n=1, f=23, m=1, s=2))
+    assert records.cpu_id(str(cpuinfo)) == "family 25 model 17 stepping 1"
+    cpuinfo.write_text("processor\t: 0\ncpu family\t: 23\nmodel\t\t: 1\n\n")  # no stepping
+    assert records.cpu_id(str(cpuinfo)) == "unknown"
+    assert records.cpu_id(str(tmp_path / "absent")) == "unknown"

@@ -123,6 +123,29 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def cpu_id(path: str = "/proc/cpuinfo") -> str:
+    """The CPU's x86 ``family F model M stepping S`` (the first processor of ``path``, Linux's
+    ``/proc/cpuinfo``), else ``"unknown"``.
+    A virtual machine's model name can hide the generation (``AMD EPYC`` on a family 23 Zen 1
+    and on an AVX-512 BF16 part alike), and the seconds a run takes differ several-fold between
+    them; its numbers do not under the same kernel path, so this field is not one of
+    ``NUMERIC_FIELDS``."""
+    keys = {"cpu family": "family", "model": "model", "stepping": "stepping"}
+    found: dict[str, str] = {}
+    try:
+        with open(path) as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                name = keys.get(key.strip())
+                if name and name not in found:  # the first processor's
+                    found[name] = value.strip()
+    except OSError:
+        pass
+    if len(found) < len(keys):
+        return "unknown"
+    return " ".join(f"{name} {found[name]}" for name in keys.values())
+
+
 #: the environment that caps every numeric library torch calls on x86 to AVX2 kernels: torch's
 #: own (ATen), oneDNN's (convolutions) and MKL's (matmuls). On an AVX-512 CPU these three
 #: together reproduce an AVX2 machine's numbers bit for bit (measured on the committed P1
@@ -188,14 +211,14 @@ def kernel_isa(native: str | None = None) -> str:
 
 
 def machine() -> dict[str, str | int]:
-    """What a float result depends on besides the code and the seeds: the CPU model (and the
-    widest instruction set it offers, ``native_isa``), the kernel path torch dispatches to on
-    it (``torch.backends.cpu.get_cpu_capability()``: the same seeded draw differs between
-    ``AVX2`` and ``AVX512``), the instruction set every numeric library runs with
-    (``kernel_isa``: torch's capability can be capped alone, and then oneDNN and MKL still
-    take their AVX-512 paths), this process's torch threads (reductions split by thread) and
-    the versions of python, torch, numpy and pymunk (the
-    Push-T physics). Stored in every ``run.txt`` and every Push-T checkpoint."""
+    """What a float result depends on besides the code and the seeds: the CPU model (its x86
+    family and model, ``cpu_id``, and the widest instruction set it offers, ``native_isa``),
+    the kernel path torch dispatches to on it (``torch.backends.cpu.get_cpu_capability()``:
+    the same seeded draw differs between ``AVX2`` and ``AVX512``), the instruction set every
+    numeric library runs with (``kernel_isa``: torch's capability can be capped alone, and then
+    oneDNN and MKL still take their AVX-512 paths), this process's torch threads (reductions
+    split by thread) and the versions of python, torch, numpy and pymunk (the Push-T physics).
+    Stored in every ``run.txt`` and every Push-T checkpoint."""
     from importlib import metadata
 
     import numpy
@@ -208,6 +231,7 @@ def machine() -> dict[str, str | int]:
     native = native_isa()
     return {
         "cpu": cpu_model(),
+        "cpu_id": cpu_id(),  # the generation, which sets the seconds a run takes
         "cpu_isa": native,  # what the CPU offers, whatever the caps below
         "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
         "kernel_isa": kernel_isa(native),
