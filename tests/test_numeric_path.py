@@ -115,6 +115,7 @@ def test_a_record_written_before_kernel_isa_reads_its_capability_as_its_kernels(
 
 
 def test_cpu_id_reads_the_first_processors_family_model_and_stepping(tmp_path):
+    """Of the first processor, not a later one's; "unknown" without a field or the file."""
     block = "processor\t: {n}\nvendor_id\t: AuthenticAMD\ncpu family\t: {f}\nmodel\t\t: {m}\n"
     block += "model name\t: AMD EPYC\nstepping\t: {s}\n\n"
     cpuinfo = tmp_path / "cpuinfo"
