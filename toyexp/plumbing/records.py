@@ -110,17 +110,28 @@ def git_commit() -> str:
     return sha + (" with uncommitted changes" if dirty else "")
 
 
+def cpuinfo(path: str = "/proc/cpuinfo") -> dict[str, str]:
+    """The first processor's fields of ``path``, Linux's ``/proc/cpuinfo`` (``{"model name":
+    "AMD EPYC", "cpu family": "25", ...}``); empty without the file."""
+    fields: dict[str, str] = {}
+    try:
+        with open(path) as f:
+            for line in f:
+                if not line.strip():
+                    if fields:
+                        break  # the end of the first processor's block
+                    continue
+                key, _, value = line.partition(":")
+                fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    return fields
+
+
 def cpu_model() -> str:
     """The CPU's name: ``model name`` of ``/proc/cpuinfo`` (Linux), else
     ``platform.processor()``, else ``"unknown"``."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    return cpuinfo().get("model name") or platform.processor() or "unknown"
 
 
 def cpu_id(path: str = "/proc/cpuinfo") -> str:
@@ -131,19 +142,10 @@ def cpu_id(path: str = "/proc/cpuinfo") -> str:
     them; its numbers do not under the same kernel path, so this field is not one of
     ``NUMERIC_FIELDS``."""
     keys = {"cpu family": "family", "model": "model", "stepping": "stepping"}
-    found: dict[str, str] = {}
-    try:
-        with open(path) as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                name = keys.get(key.strip())
-                if name and name not in found:  # the first processor's
-                    found[name] = value.strip()
-    except OSError:
-        pass
-    if len(found) < len(keys):
+    fields = cpuinfo(path)
+    if any(key not in fields for key in keys):
         return "unknown"
-    return " ".join(f"{name} {found[name]}" for name in keys.values())
+    return " ".join(f"{name} {fields[key]}" for key, name in keys.items())
 
 
 #: the environment that caps every numeric library torch calls on x86 to AVX2 kernels: torch's
@@ -171,12 +173,7 @@ def _isa(name: str | None) -> str | None:
 def native_isa() -> str:
     """The widest of ``DEFAULT``, ``AVX2``, ``AVX512`` that this CPU's flags offer (Linux;
     elsewhere torch's own detection, which the ATen cap may lower)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = next((line.split(":", 1)[1].split() for line in f
-                          if line.startswith("flags")), [])  # fmt: skip
-    except OSError:
-        flags = []
+    flags = cpuinfo().get("flags", "").split()
     if flags:
         return "AVX512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "DEFAULT"
     import torch
